@@ -24,7 +24,9 @@ from tracking.frames import ZoneFrame
 log = logging.getLogger(__name__)
 
 POLL_INTERVAL_S = 0.002
-"""How often a chip source polls data-ready while waiting for a frame."""
+"""How often a chip source polls data-ready once a frame is due."""
+POLL_LEAD_S = 0.003
+"""Polling starts this long before the next frame is due (a period after the last one)."""
 
 
 class SourceFatal(Exception):
@@ -72,6 +74,8 @@ class ChipSource:
         self._driver: Any = None
         self._ranging_hz = 15
         self._seq = 0
+        self._completed_s: float | None = None
+        """No later than when the chip completed the frame read last (None: unknown)."""
         self._lock = threading.Lock()
 
     def open(self, resolution: int, ranging_hz: int) -> None:
@@ -90,6 +94,7 @@ class ChipSource:
             driver.start_ranging()
             self._driver = driver
             self._ranging_hz = ranging_hz
+            self._completed_s = None
             self.bytes_per_frame = getattr(driver, "bytes_per_frame", None)
 
     def read(self) -> ZoneFrame:
@@ -97,17 +102,52 @@ class ChipSource:
         if driver is None:
             raise RuntimeError(f"sensor {self.sensor_id}: read before open")
         # Three frame periods (at least half a second) without data-ready is a stuck chip.
-        deadline = self._monotonic() + max(3.0 / self._ranging_hz, 0.5)
-        while not driver.check_data_ready():
-            if self._monotonic() > deadline:
+        now_s = self._monotonic()
+        deadline = now_s + max(3.0 / self._ranging_hz, 0.5)
+        self._sleep_until_due(now_s)
+        not_ready_s: float | None = None
+        while True:
+            polled_s = self._monotonic()
+            if driver.check_data_ready():
+                break
+            not_ready_s = polled_s
+            if polled_s > deadline:
                 raise TimeoutError(f"sensor {self.sensor_id}: no frame for "
                                    f"{max(3.0 / self._ranging_hz, 0.5):.2f} s (data-ready "
                                    "never set)")
             self._sleep(POLL_INTERVAL_S)
+        self._completed_s = self._completion_bound(not_ready_s, polled_s)
         data = driver.get_ranging_data()
         self._seq += 1
         frame: ZoneFrame = data.to_zone_frame(self.sensor_id, self._monotonic())
         return frame
+
+    def _sleep_until_due(self, now_s: float) -> None:
+        """Skip the status reads that cannot succeed: the chip's frames come a period apart.
+
+        On a real bus this cuts the reads per frame from period/poll to about three, and in
+        a busy process each one saved is a GIL hand-over saved.
+        """
+        if self._completed_s is None:
+            return
+        wait_s = self._completed_s + 1.0 / self._ranging_hz - POLL_LEAD_S - now_s
+        if wait_s > 0:
+            self._sleep(wait_s)
+
+    def _completion_bound(self, not_ready_s: float | None, ready_s: float) -> float | None:
+        """A time no later than the chip completed this frame, so waking never oversleeps.
+
+        A status read that found no frame bounds the completion from below. When the first
+        read found one, the completion is at most ``ready_s`` (which may be late by any
+        thread delay) and at least a period after the previous frame's (if the chip is not
+        faster than set): the smaller is safe, and a chip running fast only makes the next
+        wake-up early, where a read that finds no frame re-anchors the bound.
+        """
+        if not_ready_s is not None:
+            return not_ready_s
+        if self._completed_s is None:
+            return None
+        return min(self._completed_s + 1.0 / self._ranging_hz, ready_s)
 
     def close(self) -> None:
         with self._lock:
@@ -294,25 +334,39 @@ class SimRig:
     scene: Any
     buses: dict[str, Any]
     sources: dict[str, FrameSource]
+    renderer: Any = None
+    """The :class:`drivers.sim_process.SceneProcess` rendering the scene, if any."""
+
+    def close(self) -> None:
+        """Stop the rendering process (if there is one)."""
+        if self.renderer is not None:
+            self.renderer.close()
 
 
 def sim_rig(settings: Settings, firmware: Any, scene: Any = None,
-            duration_s: float | None = None) -> SimRig:
+            duration_s: float | None = None, *, render_process: bool = False) -> SimRig:
     """The simulated rig through the real driver: one ``EmulatedBus`` per sensor, one scene.
 
     The paper's rig has one sensor per bus, so each sensor gets its own emulated bus; the
-    scene's clock loops over the demo scenario so the target keeps walking.
+    scene's clock loops over the demo scenario so the target keeps walking. With
+    ``render_process`` the scene is rendered in a child process (``serve --sim``: the
+    service process then does what it does on a Pi); call ``close()`` when done.
     """
     from drivers.emulator import EmulatedBus
     from drivers.vl53l7cx import VL53L7CX
 
     if scene is None:
         scene, duration_s = sim_scene(settings)
+    renderer = None
+    if render_process:
+        from drivers.sim_process import SceneProcess
+
+        renderer = SceneProcess(scene)
     clock = _looping_clock(duration_s)
     buses: dict[str, Any] = {}
     sources: dict[str, FrameSource] = {}
     for cfg in settings.sensors:
-        bus = EmulatedBus(scene, sensor_id=cfg.id, scene_clock=clock,
+        bus = EmulatedBus(renderer or scene, sensor_id=cfg.id, scene_clock=clock,
                           bus_label=f"sim-{cfg.id}")
         buses[cfg.id] = bus
 
@@ -321,7 +375,7 @@ def sim_rig(settings: Settings, firmware: Any, scene: Any = None,
 
         sources[cfg.id] = ChipSource(cfg.id, make,
                                      integration_time_ms=settings.integration_time_ms)
-    return SimRig(scene, buses, sources)
+    return SimRig(scene, buses, sources, renderer)
 
 
 def sim_sources(settings: Settings, firmware: Any) -> dict[str, FrameSource]:
