@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import errno
+import gc
 import logging
 import signal
 import socket
@@ -81,6 +82,16 @@ def security_warnings(settings: Settings) -> list[str]:
         return []
     return [f"listening on {settings.host} without an auth_token: anyone on the network can "
             "pause, reconfigure and record; set auth_token (or TOF_TRACKER_AUTH_TOKEN)"]
+
+
+def _freeze_startup_objects() -> None:
+    """Exempt what start-up allocated (modules, classes, the app) from garbage collection.
+
+    A full collection otherwise walks those hundreds of thousands of objects and holds the
+    GIL for tens of milliseconds: long enough for a reading thread to miss a 60 Hz frame.
+    """
+    gc.collect()
+    gc.freeze()
 
 
 def _check_port_free(host: str, port: int) -> None:
@@ -163,6 +174,13 @@ def run(args: argparse.Namespace) -> int:
             firmware = load_firmware(settings.firmware_path, settings.state_dir())
         except Exception as exc:  # FirmwareNotFound / InvalidFirmware carry the how-to
             raise CliError(str(exc)) from None
+    sim = None
+    if mode == "sim":
+        from app.sources import sim_rig
+
+        # the scene renders in a child process, as a real chip ranges on its own MCU
+        sim = sim_rig(settings, firmware, render_process=True)
+        sources = lambda: sim.sources  # noqa: E731
     for warning in security_warnings(settings):
         log.warning("%s", warning)
     _check_port_free(settings.host, settings.port)
@@ -181,9 +199,12 @@ def run(args: argparse.Namespace) -> int:
         server.should_exit = True
 
     previous = {sig: signal.signal(sig, stop) for sig in (signal.SIGINT, signal.SIGTERM)}
+    _freeze_startup_objects()
     try:
         server.run()
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
+        if sim is not None:
+            sim.close()
     return 0 if server.started else 1
