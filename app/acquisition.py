@@ -74,6 +74,8 @@ class SensorRunner:
     source: FrameSource
     state: SensorState = "starting"
     frames: int = 0
+    frames_missed: int = 0
+    """Chip frames overwritten before they were read (gaps in the driver's frame count)."""
     errors: int = 0
     reinits: int = 0
     failures: int = 0
@@ -84,6 +86,8 @@ class SensorRunner:
     rate_hz: float = 0.0
     used_seq: int = -1
     last_read_s: float | None = None
+    last_seq: int | None = None
+    """The driver's count of the last frame read; None at the start of each stream."""
     executor: ThreadPoolExecutor = field(init=False)
     signal: asyncio.Event = field(init=False)
     """Set by the handoff (frames), the reading thread's end, pause and config changes."""
@@ -194,6 +198,8 @@ class Acquisition:
         self._pipeline_factory = pipeline_factory
         self.pipeline = pipeline_factory(rig, settings.estimator, background)
         self.runners = {sid: SensorRunner(src) for sid, src in sources.items()}
+        for sid in self.runners:  # export the series at 0, so a rate() has a start
+            metrics.frames_missed.labels(sid)
         self._pipeline_executor = ThreadPoolExecutor(max_workers=1,
                                                      thread_name_prefix="pipeline")
         self._wake = asyncio.Event()
@@ -326,7 +332,8 @@ class Acquisition:
             age = None if r.latest_at_s is None else max(0.0, now - r.latest_at_s)
             retry = None if r.retry_at_s is None else max(0.0, r.retry_at_s - now)
             out[sid] = SensorHealth(sensor_id=sid, state=r.state, frames=r.frames,
-                                    errors=r.errors, reinits=r.reinits, last_frame_age_s=age,
+                                    frames_missed=r.frames_missed, errors=r.errors,
+                                    reinits=r.reinits, last_frame_age_s=age,
                                     last_error=r.last_error, retry_in_s=retry,
                                     bytes_per_frame=r.source.bytes_per_frame)
         return out
@@ -394,6 +401,7 @@ class Acquisition:
         r.signal.clear()
         handoff = FrameHandoff(loop, r.signal.set)
         stop = threading.Event()
+        r.last_seq = None  # the driver counts afresh after every (re-)start of ranging
         reader = loop.run_in_executor(r.executor, read_frames, r.source, handoff, stop)
         reader.add_done_callback(lambda fut: _reader_done(fut, r.signal))
         timeout_s = self.backoff.read_timeout_s
@@ -439,6 +447,7 @@ class Acquisition:
                 if dt > 0:
                     r.rate_hz = 1.0 / dt if r.rate_hz == 0 else 0.9 * r.rate_hz + 0.1 / dt
             r.last_read_s = frame.t_s
+        self._count_missed(r, frames, coalesced)
         r.latest, r.latest_at_s = frames[-1], self._clock()
         r.frames += len(frames) + coalesced
         r.failures = 0
@@ -456,6 +465,19 @@ class Acquisition:
                 except Exception:
                     log.exception("frame listener failed")
         self._wake.set()
+
+    def _count_missed(self, r: SensorRunner, frames: list[ZoneFrame], coalesced: int) -> None:
+        """Gaps in the driver's frame count are chip frames nobody read (frames coalesced
+        away in the handoff were read, so they are not gaps)."""
+        gaps = 0
+        for frame in frames:
+            if r.last_seq is not None and frame.seq > r.last_seq + 1:
+                gaps += frame.seq - r.last_seq - 1
+            r.last_seq = frame.seq
+        missed = max(0, gaps - coalesced)
+        if missed:
+            r.frames_missed += missed
+            self.metrics.frames_missed.labels(r.source.sensor_id).inc(missed)
 
     def _mark_failed(self, r: SensorRunner, exc: Exception) -> None:
         r.state = "failed"

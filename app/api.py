@@ -44,6 +44,7 @@ class PositionOut(BaseModel):
 class SensorHealthOut(BaseModel):
     state: Literal["starting", "ok", "retrying", "failed", "paused"]
     frames: int
+    frames_missed: int
     errors: int
     reinits: int
     last_frame_age_s: float | None

@@ -30,6 +30,9 @@ class Metrics:
                               registry=r)
         self.i2c_errors = Counter("tof_tracker_i2c_errors", "sensor faults (I2C errors, "
                                   "timeouts, bad data) per sensor", ["sensor"], registry=r)
+        self.frames_missed = Counter("tof_tracker_frames_missed", "chip frames overwritten "
+                                     "before they were read, per sensor", ["sensor"],
+                                     registry=r)
         self.reinits = Counter("tof_tracker_reinits", "sensor (re-)initialisations",
                                ["sensor"], registry=r)
         self.frame_rate = Gauge("tof_tracker_frame_rate_hz", "frames per second per sensor "

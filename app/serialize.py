@@ -55,6 +55,7 @@ def sensor_health(h: SensorHealth) -> dict[str, Any]:
     return {
         "state": h.state,
         "frames": h.frames,
+        "frames_missed": h.frames_missed,
         "errors": h.errors,
         "reinits": h.reinits,
         "last_frame_age_s": _num(h.last_frame_age_s, 3),

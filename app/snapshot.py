@@ -23,6 +23,7 @@ class SensorHealth:
     sensor_id: str
     state: SensorState
     frames: int = 0
+    frames_missed: int = 0
     errors: int = 0
     reinits: int = 0
     last_frame_age_s: float | None = None

@@ -87,4 +87,62 @@ async def test_a_blocked_event_loop_loses_no_chip_frame(tmp_path: Path, firmware
         # and each was counted once: frames read = frames the listener saw (none coalesced)
         assert health[sid].frames == len(seqs)
         assert health[sid].frames - before[sid] >= 17  # 20 seen, at most 3 before the blocks
+        assert health[sid].frames_missed == 0
+
+
+class _StallsOnce:
+    """A source whose reading thread stalls once, before its ``at``-th read."""
+
+    def __init__(self, inner: Any, at: int, stall_s: float) -> None:
+        self.inner, self.at, self.stall_s, self.reads = inner, at, stall_s, 0
+        self.sensor_id = inner.sensor_id
+
+    @property
+    def bytes_per_frame(self) -> int | None:
+        value: int | None = self.inner.bytes_per_frame
+        return value
+
+    def open(self, resolution: int, ranging_hz: int) -> None:
+        self.inner.open(resolution, ranging_hz)
+
+    def read(self) -> ZoneFrame:
+        self.reads += 1
+        if self.reads == self.at:
+            time.sleep(self.stall_s)
+        frame: ZoneFrame = self.inner.read()
+        return frame
+
+    def close(self) -> None:
+        self.inner.close()
+
+
+async def test_frames_the_chip_overwrote_are_counted_as_missed(tmp_path: Path,
+                                                               firmware: Any) -> None:
+    # 4x4 at 30 Hz: a reading thread that stalls for 0.2 s (6 periods) comes back to the
+    # chip's newest frame, so 4 to 6 frames were overwritten unread; health and /metrics
+    # say so for that sensor only.
+    settings = make_settings(tmp_path, resolution=16, ranging_hz=30)
+    rig = static_rig(settings, firmware)
+    rig.sources["left"] = _StallsOnce(rig.sources["left"], at=10, stall_s=0.2)
+    svc = Service(settings, "sim", settings.rig(), lambda: rig.sources, backoff=FAST_BACKOFF,
+                  enable_3d=False)
+    acq = svc.acquisition
+    seen: dict[str, list[int]] = {"left": [], "right": []}
+    acq.frame_listeners.append(lambda f: seen[f.sensor_id].append(f.seq))
+    acq.start()
+    try:
+        async with asyncio.timeout(20):
+            while min(len(v) for v in seen.values()) < 20:
+                await asyncio.sleep(0.05)
+    finally:
+        await acq.stop()
+    health = acq.health()
+    holes = sum(b - a - 1 for a, b in itertools.pairwise(seen["left"]))
+    assert 4 <= holes <= 6
+    assert health["left"].frames_missed == holes
+    assert health["right"].frames_missed == 0
+    assert health["left"].errors == 0 and health["left"].state == "ok"
+    exported = svc.metrics.registry.get_sample_value("tof_tracker_frames_missed_total",
+                                                     {"sensor": "left"})
+    assert exported == holes
 
