@@ -32,6 +32,9 @@ MAX_MESSAGE_BYTES = 4096
 """Client messages are tiny commands; anything bigger is refused."""
 MESSAGE_RATE_HZ = 10.0
 MESSAGE_BURST = 20
+ADMISSION_RATE_HZ = 100.0
+ADMISSION_BURST = 10
+"""New WebSocket clients admitted per second (see :class:`AdmissionPacer`)."""
 
 
 def origin_allowed(websocket: WebSocket, settings: Settings) -> bool:
@@ -67,6 +70,28 @@ class TokenBucket:
         return True
 
 
+class AdmissionPacer:
+    """Spaces WebSocket admissions to ``rate_hz`` (bursts of ``burst`` pass at once).
+
+    Two hundred dashboards reconnecting at once (a restart, a network blip) would otherwise
+    make the event loop do nothing but handshakes for a fifth of a second; the sensors'
+    reading threads, which need the same GIL, then miss chip frames. A paced client only
+    waits a little longer for its ``101``.
+    """
+
+    def __init__(self, rate_hz: float, burst: int) -> None:
+        self.interval_s = 1.0 / rate_hz
+        self.burst_s = burst * self.interval_s
+        self.next_s = 0.0
+
+    async def wait(self) -> None:
+        now = time.monotonic()
+        slot = max(self.next_s, now - self.burst_s)
+        self.next_s = slot + self.interval_s
+        if slot > now:
+            await asyncio.sleep(slot - now)
+
+
 class _Client:
     def __init__(self) -> None:
         self.max_hz: float | None = None
@@ -88,6 +113,7 @@ async def ws_endpoint(websocket: WebSocket) -> None:
                     websocket.headers.get("origin"))
         await websocket.close(code=CLOSE_POLICY, reason="origin not allowed")
         return
+    await svc.ws_admission.wait()
     await websocket.accept()
     if svc.ws_clients >= settings.max_ws_clients:
         svc.metrics.ws_rejected.labels("full").inc()
