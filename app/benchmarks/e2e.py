@@ -7,15 +7,16 @@ for ``--seconds`` (default 5; 3 with ``--quick``, which also only runs N = 1 and
 
 * ``sensor_to_client_ms``: newest sensor frame read -> client receipt (p50/p99/max), on the
   machine's wall clock (server and clients share it);
-* ``acquisition_frames_lost``: chip frames the loop missed, per sensor: the driver's frame
-  counter (grid ``seq``) advanced minus frames read (health ``frames``), over the window;
+* ``acquisition_frames_lost``: chip frames overwritten before they were read, per sensor
+  (health ``frames_missed``: gaps in the driver's frame counter), over the window;
+  ``frames_lost_while_connecting`` the same while the N clients connect at once and warm up;
 * ``frames_per_client``: frame messages each reader received (min/median/max) against the
   snapshots published;
-* ``server_cpu_percent`` (100 = one core) and ``server_rss_mb`` of the service process;
-  ``loadgen_cpu_percent`` of the clients (same machine: a saturated load generator adds its
-  own queueing to the latency) and the 1-minute load average;
-* ``stalled_client_rss_growth_mb``: service RSS at the end of the window minus at its start,
-  with the never-reading client connected all along.
+* ``server_cpu_percent`` (100 = one core, over the measured window) and ``server_rss_mb``
+  of the service process; ``loadgen_cpu_percent`` of the clients (same machine: a saturated
+  load generator adds its own queueing to the latency) and the 1-minute load average;
+* ``stalled_client_rss_growth_mb``: service RSS at the end of the window minus at its start
+  (after connecting and the warm-up), with the never-reading client connected all along.
 
 The server is stopped after each setting, whatever happens. Only 127.0.0.1 is used.
 """
@@ -34,6 +35,7 @@ import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
+from typing import Any
 
 import httpx
 import numpy as np
@@ -116,19 +118,10 @@ def _percentiles_ms(samples: list[float]) -> dict[str, float | None]:
             "max": round(float(arr.max()), 2)}
 
 
-def _lost(result: LoadResult) -> dict[str, int | None]:
-    """Chip frames the acquisition missed, from the reader that saw the longest window."""
-    best = max(result.readers, key=lambda r: r.messages)
-    if best.first is None or best.last is None:
-        return {}
-    out: dict[str, int | None] = {}
-    for sid, first in best.first.items():
-        last = best.last.get(sid, {})
-        if None in (first["seq"], last.get("seq"), first["frames"], last.get("frames")):
-            out[sid] = None
-            continue
-        out[sid] = (last["seq"] - first["seq"]) - (last["frames"] - first["frames"])
-    return out
+def _lost(health0: dict[str, Any], health1: dict[str, Any]) -> dict[str, int]:
+    """Chip frames overwritten before they were read, per sensor, between two healths."""
+    return {sid: health1["sensors"][sid]["frames_missed"] - s["frames_missed"]
+            for sid, s in health0["sensors"].items()}
 
 
 def _one_load(pid: int, port: int, readers: int, seconds: float) -> Figures:
@@ -139,21 +132,31 @@ def _one_load(pid: int, port: int, readers: int, seconds: float) -> Figures:
     health0 = httpx.get(f"{base}/api/health", timeout=5).json()
     metrics0 = httpx.get(f"{base}/metrics", timeout=5).text
     rss = [proc.memory_info().rss]
-    proc.cpu_percent(None)
     me = psutil.Process()
-    me.cpu_percent(None)
+    cpu: dict[str, float] = {}
+
+    window_rss: list[int] = []
+    window_health: list[dict[str, Any]] = []
 
     async def load_and_sample() -> LoadResult:
-        task = asyncio.create_task(run_load(f"ws://127.0.0.1:{port}/ws", readers, seconds))
-        while not task.done():
-            await asyncio.sleep(0.5)
-            rss.append(proc.memory_info().rss)
-        return await task
+        async with httpx.AsyncClient(base_url=base, timeout=5) as client:
+            async def window(opening: bool) -> None:
+                """CPU, RSS and loss counters over the measured window only."""
+                server, loadgen = proc.cpu_percent(None), me.cpu_percent(None)
+                window_rss.append(proc.memory_info().rss)
+                window_health.append((await client.get("/api/health")).json())
+                if not opening:
+                    cpu.update(server=server, client=loadgen)
+
+            task = asyncio.create_task(run_load(f"ws://127.0.0.1:{port}/ws", readers,
+                                                seconds, on_window=window))
+            while not task.done():
+                await asyncio.sleep(0.5)
+                rss.append(proc.memory_info().rss)
+            return await task
 
     wall0 = time.monotonic()
     result = asyncio.run(load_and_sample())
-    cpu = proc.cpu_percent(None)
-    client_cpu = me.cpu_percent(None)
     elapsed = time.monotonic() - wall0
     health1 = httpx.get(f"{base}/api/health", timeout=5).json()
     metrics1 = httpx.get(f"{base}/metrics", timeout=5).text
@@ -176,17 +179,19 @@ def _one_load(pid: int, port: int, readers: int, seconds: float) -> Figures:
         "frames_per_client_hz": round(statistics.median(counts) / result.measured_s, 1),
         "snapshots_published_hz": round(published / elapsed, 1),
         "clients_closed_early": sum(r.closed_early is not None for r in result.readers),
-        "acquisition_frames_lost": _lost(result),
+        "acquisition_frames_lost": _lost(window_health[0], window_health[-1]),
+        "frames_lost_while_connecting": _lost(health0, window_health[0]),
         "acquisition_rate_hz": rates,
         "sensor_faults": faults,
         "ws_dropped_sends": int(_metric(metrics1, "tof_tracker_ws_dropped_sends_total")
                                 - _metric(metrics0, "tof_tracker_ws_dropped_sends_total")),
-        "server_cpu_percent": round(cpu, 1),
-        "loadgen_cpu_percent": round(client_cpu, 1),
+        "server_cpu_percent": round(cpu["server"], 1),
+        "loadgen_cpu_percent": round(cpu["client"], 1),
         "load_average_1min": round(os.getloadavg()[0], 2),
-        "server_rss_mb": {"start": round(rss[0] / 2**20, 1), "end": round(rss[-1] / 2**20, 1),
-                          "max": round(max(rss) / 2**20, 1)},
-        "stalled_client_rss_growth_mb": round((rss[-1] - rss[0]) / 2**20, 1),
+        "server_rss_mb": {"start": round(window_rss[0] / 2**20, 1),
+                          "end": round(window_rss[-1] / 2**20, 1),
+                          "max": round(max(rss + window_rss) / 2**20, 1)},
+        "stalled_client_rss_growth_mb": round((window_rss[-1] - window_rss[0]) / 2**20, 1),
     }
 
 
@@ -212,7 +217,8 @@ def _verdicts(out: Figures, clients: tuple[int, ...]) -> Figures:
     runs = [r for name, _, _ in SETTINGS for r in out[name].values()]
     at_100 = [out[name]["n_100"]["sensor_to_client_ms"]["p99"] for name, _, _ in SETTINGS
               if "n_100" in out[name]]
-    lost = [v for r in runs for v in r["acquisition_frames_lost"].values()]
+    lost = [v for r in runs for key in ("acquisition_frames_lost", "frames_lost_while_connecting")
+            for v in r[key].values()]
     return {
         "p99_ms_at_100_clients": (None if not at_100 or None in at_100 else
                                   max(at_100) <= TARGETS["p99_ms_at_100_clients"]),

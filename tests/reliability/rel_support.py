@@ -11,6 +11,7 @@ pipeline, hub and REST are the production code.
 from __future__ import annotations
 
 import contextlib
+import gc
 import itertools
 import logging
 import socket
@@ -140,6 +141,10 @@ def observed_service(tmp_path: Path, firmware: Any, backoff: Backoff = TEST_BACK
     acq_log.addHandler(handler)
     old_level = acq_log.level
     acq_log.setLevel(logging.INFO)
+    # as ``serve`` does at start-up: a full collection of the test runner's whole heap would
+    # otherwise stall every thread for tens of milliseconds mid-test
+    gc.collect()
+    gc.freeze()
     try:
         with TestClient(app) as client:
             obs = ObservedService(client, rig, settings, service, retries=handler.records)
@@ -147,6 +152,7 @@ def observed_service(tmp_path: Path, firmware: Any, backoff: Backoff = TEST_BACK
             service.acquisition.frame_listeners.append(obs.on_frame)
             yield obs
     finally:
+        gc.unfreeze()
         acq_log.removeHandler(handler)
         acq_log.setLevel(old_level)
 
