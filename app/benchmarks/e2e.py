@@ -15,6 +15,10 @@ for ``--seconds`` (default 5; 3 with ``--quick``, which also only runs N = 1 and
 * ``server_cpu_percent`` (100 = one core, over the measured window) and ``server_rss_mb``
   of the service process; ``loadgen_cpu_percent`` of the clients (same machine: a saturated
   load generator adds its own queueing to the latency) and the 1-minute load average;
+* ``machine_stalls_over_10ms``: wake-ups of a separate do-nothing process
+  (``app.stall_probe``) that came over 10 ms late, in the window and while connecting: the
+  machine stopping everything, which no service can hide (a frame lost then is the
+  machine's);
 * ``stalled_client_rss_growth_mb``: service RSS at the end of the window minus at its start
   (after connecting and the warm-up), with the never-reading client connected all along.
 
@@ -42,6 +46,7 @@ import numpy as np
 
 from app.bench import BenchOptions, Figures, benchmark
 from app.loadgen import LoadResult, run_load
+from app.stall_probe import parse as parse_stalls
 
 SETTINGS = (("4x4_60hz", 16, 60), ("8x8_15hz", 64, 15))
 CLIENTS_FULL = (1, 10, 100, 200)
@@ -124,6 +129,13 @@ def _lost(health0: dict[str, Any], health1: dict[str, Any]) -> dict[str, int]:
             for sid, s in health0["sensors"].items()}
 
 
+def _stall_figures(stalls: list[tuple[float, float]], start_s: float,
+                   end_s: float) -> dict[str, float]:
+    """How often, and for how long at most, the machine stopped running the probe."""
+    inside = [ms for at, ms in stalls if start_s <= at <= end_s]
+    return {"count": len(inside), "max_ms": round(max(inside, default=0.0), 1)}
+
+
 def _one_load(pid: int, port: int, readers: int, seconds: float) -> Figures:
     import psutil
 
@@ -137,12 +149,16 @@ def _one_load(pid: int, port: int, readers: int, seconds: float) -> Figures:
 
     window_rss: list[int] = []
     window_health: list[dict[str, Any]] = []
+    window_at_s: list[float] = []
+    probe = subprocess.Popen([sys.executable, "-m", "app.stall_probe"],
+                             stdout=subprocess.PIPE, text=True)
 
     async def load_and_sample() -> LoadResult:
         async with httpx.AsyncClient(base_url=base, timeout=5) as client:
             async def window(opening: bool) -> None:
                 """CPU, RSS and loss counters over the measured window only."""
                 server, loadgen = proc.cpu_percent(None), me.cpu_percent(None)
+                window_at_s.append(time.monotonic())
                 window_rss.append(proc.memory_info().rss)
                 window_health.append((await client.get("/api/health")).json())
                 if not opening:
@@ -156,7 +172,11 @@ def _one_load(pid: int, port: int, readers: int, seconds: float) -> Figures:
             return await task
 
     wall0 = time.monotonic()
-    result = asyncio.run(load_and_sample())
+    try:
+        result = asyncio.run(load_and_sample())
+    finally:
+        probe.terminate()
+        stalls = parse_stalls(probe.communicate(timeout=10)[0])
     elapsed = time.monotonic() - wall0
     health1 = httpx.get(f"{base}/api/health", timeout=5).json()
     metrics1 = httpx.get(f"{base}/metrics", timeout=5).text
@@ -185,6 +205,9 @@ def _one_load(pid: int, port: int, readers: int, seconds: float) -> Figures:
         "sensor_faults": faults,
         "ws_dropped_sends": int(_metric(metrics1, "tof_tracker_ws_dropped_sends_total")
                                 - _metric(metrics0, "tof_tracker_ws_dropped_sends_total")),
+        "machine_stalls_over_10ms": {
+            "window": _stall_figures(stalls, window_at_s[0], window_at_s[-1]),
+            "connecting": _stall_figures(stalls, wall0, window_at_s[0])},
         "server_cpu_percent": round(cpu["server"], 1),
         "loadgen_cpu_percent": round(cpu["client"], 1),
         "load_average_1min": round(os.getloadavg()[0], 2),

@@ -3,6 +3,10 @@
 from __future__ import annotations
 
 import asyncio
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -12,6 +16,7 @@ from rel_support import TARGET_XY_MM, TEST_BACKOFF, make_settings, uvicorn_on_lo
 from app.loadgen import check_loopback, client_frame, frame_times, run_load
 from app.main import create_app
 from app.sources import sim_rig
+from app.stall_probe import parse as parse_stalls
 from drivers.sim import Scene
 
 
@@ -74,3 +79,23 @@ def test_client_frames_are_masked_as_rfc_6455_requires() -> None:
     assert frame[0] == 0x88 and frame[1] == 0x80 | 2  # FIN + close, MASK bit + length 2
     mask, body = frame[2:6], frame[6:]
     assert bytes(b ^ mask[i % 4] for i, b in enumerate(body)) == b"\x03\xe8"
+
+
+def test_the_stall_probe_sees_the_machine_stop_it() -> None:
+    # SIGSTOP is what a hypervisor taking the CPU away looks like from inside: the probe
+    # reports one wake-up about that late, and nothing while it runs undisturbed
+    probe = subprocess.Popen([sys.executable, "-m", "app.stall_probe", "20"],
+                             stdout=subprocess.PIPE, text=True)
+    try:
+        time.sleep(1.0)  # interpreter start-up, then quiet ticking
+        stopped_at = time.monotonic()
+        probe.send_signal(signal.SIGSTOP)
+        time.sleep(0.15)
+        probe.send_signal(signal.SIGCONT)
+        time.sleep(0.3)
+    finally:
+        probe.terminate()
+        output = probe.communicate(timeout=10)[0]
+    stalls = [(at, ms) for at, ms in parse_stalls(output) if at > stopped_at]
+    assert len(stalls) == 1, stalls
+    assert 140 <= stalls[0][1] <= 400
