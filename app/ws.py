@@ -13,6 +13,7 @@ import contextlib
 import logging
 import math
 import time
+from collections.abc import Awaitable, Callable
 from typing import Any
 
 import orjson
@@ -79,17 +80,22 @@ class AdmissionPacer:
     waits a little longer for its ``101``.
     """
 
-    def __init__(self, rate_hz: float, burst: int) -> None:
+    def __init__(self, rate_hz: float, burst: int, *,
+                 clock: Callable[[], float] = time.monotonic,
+                 sleep: Callable[[float], Awaitable[None]] = asyncio.sleep) -> None:
         self.interval_s = 1.0 / rate_hz
-        self.burst_s = burst * self.interval_s
-        self.next_s = 0.0
+        self.burst_s = (burst - 1) * self.interval_s
+        self.next_s = -math.inf
+        self._clock = clock
+        self._sleep = sleep
 
     async def wait(self) -> None:
-        now = time.monotonic()
+        """Return when this client's turn comes (at once while within the burst)."""
+        now = self._clock()
         slot = max(self.next_s, now - self.burst_s)
         self.next_s = slot + self.interval_s
-        if slot > now:
-            await asyncio.sleep(slot - now)
+        if slot - now > 1e-9:  # not just rounding of the burst arithmetic
+            await self._sleep(slot - now)
 
 
 class _Client:

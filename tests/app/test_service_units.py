@@ -11,6 +11,7 @@ from app.acquisition import Backoff
 from app.hub import Hub
 from app.snapshot import Snapshot
 from app.state_store import StateStore
+from app.ws import AdmissionPacer
 from tracking.geometry import Rig
 from tracking.result import TrackResult
 
@@ -62,3 +63,24 @@ def test_recording_names_get_the_jsonl_suffix(tmp_path: Path) -> None:
     store = StateStore(tmp_path)
     assert store.recording_path("run1") == tmp_path / "recordings" / "run1.jsonl"
     assert store.recording_path("a.jsonl.gz").name == "a.jsonl.gz"
+
+
+async def test_websocket_admissions_pass_in_a_burst_then_one_per_interval() -> None:
+    now = [100.0]
+    waited: list[float] = []
+
+    async def sleep(seconds: float) -> None:
+        waited.append(round(seconds, 6))
+
+    pacer = AdmissionPacer(100.0, 10, clock=lambda: now[0], sleep=sleep)
+    for _ in range(30):  # 30 clients arrive at the same instant
+        await pacer.wait()
+    # 10 go straight through; the other 20 wait their turn, 10 ms apart
+    assert len(waited) == 20
+    assert waited == [round(0.01 * k, 6) for k in range(1, 21)]
+    # a second later the queue has drained and a full burst passes again
+    now[0] += 1.0
+    waited.clear()
+    for _ in range(10):
+        await pacer.wait()
+    assert waited == []
