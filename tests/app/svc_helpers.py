@@ -7,27 +7,20 @@ import socket
 import threading
 import time
 from collections.abc import Callable, Iterator
-from pathlib import Path
 from typing import Any
 
 import uvicorn
 from fastapi.testclient import TestClient
+from service_settings import make_settings as make_settings
 
 from app.acquisition import Backoff
-from app.config import Settings, load_settings
+from app.config import Settings
 from app.sources import SimRig, sim_rig
 from drivers.sim import Scene
 
 FAST_BACKOFF = Backoff(initial_s=0.02, max_s=0.1, fail_after=3, open_timeout_s=20.0,
                        read_timeout_s=5.0)
 """Retries in tens of milliseconds so fault tests finish quickly (policy, not timing)."""
-
-
-def make_settings(tmp_path: Path, **values: Any) -> Settings:
-    """Settings from keywords only (no env, no files), state kept in ``tmp_path``."""
-    values.setdefault("data_dir", tmp_path)
-    values.setdefault("enable_3d", False)
-    return load_settings(values, use_env=False, search_default_files=False).settings
 
 
 def static_rig(settings: Settings, firmware: Any,

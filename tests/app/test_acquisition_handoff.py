@@ -28,6 +28,21 @@ def _frame(seq: int) -> ZoneFrame:
                      nb_target_detected=np.ones(16, np.uint8))
 
 
+def _watched(settings: Any, rig: Any) -> tuple[Service, dict[str, list[int]]]:
+    """A service (no 3D) on ``rig`` and, per sensor, the seq of every frame it delivers."""
+    svc = Service(settings, "sim", settings.rig(), lambda: rig.sources, backoff=FAST_BACKOFF,
+                  enable_3d=False)
+    seen: dict[str, list[int]] = {"left": [], "right": []}
+    svc.acquisition.frame_listeners.append(lambda f: seen[f.sensor_id].append(f.seq))
+    return svc, seen
+
+
+async def _until_each_has(seen: dict[str, list[int]], frames: int, timeout_s: float) -> None:
+    async with asyncio.timeout(timeout_s):
+        while min(len(v) for v in seen.values()) < frames:
+            await asyncio.sleep(0.05)
+
+
 async def test_handoff_keeps_order_wakes_once_per_batch_and_bounds_its_queue() -> None:
     loop = asyncio.get_running_loop()
     wakes: list[int] = []
@@ -57,25 +72,18 @@ async def test_a_blocked_event_loop_loses_no_chip_frame(tmp_path: Path, firmware
     # 8x8 at 15 Hz: a frame every 66.7 ms; the chip keeps only its newest frame.
     settings = make_settings(tmp_path, resolution=64, ranging_hz=15)
     rig = static_rig(settings, firmware)
-    svc = Service(settings, "sim", settings.rig(), lambda: rig.sources, backoff=FAST_BACKOFF,
-                  enable_3d=False)
+    svc, seen = _watched(settings, rig)
     acq = svc.acquisition
-    seen: dict[str, list[int]] = {"left": [], "right": []}
-    acq.frame_listeners.append(lambda f: seen[f.sensor_id].append(f.seq))
     acq.start()
     try:
-        async with asyncio.timeout(20):
-            while min(len(v) for v in seen.values()) < 3:
-                await asyncio.sleep(0.05)
+        await _until_each_has(seen, 3, timeout_s=20)
         before = {sid: h.frames for sid, h in acq.health().items()}
         # Block the event loop three times for 0.3 s (4.5 frame periods each): with one
         # executor round-trip per frame, each block would cost at least 3 chip frames.
         for _ in range(3):
             time.sleep(0.3)
             await asyncio.sleep(0.1)
-        async with asyncio.timeout(5):
-            while min(len(v) for v in seen.values()) < 20:
-                await asyncio.sleep(0.05)
+        await _until_each_has(seen, 20, timeout_s=5)
     finally:
         await acq.stop()
     health = acq.health()
@@ -124,16 +132,11 @@ async def test_frames_the_chip_overwrote_are_counted_as_missed(tmp_path: Path,
     settings = make_settings(tmp_path, resolution=16, ranging_hz=30)
     rig = static_rig(settings, firmware)
     rig.sources["left"] = _StallsOnce(rig.sources["left"], at=10, stall_s=0.2)
-    svc = Service(settings, "sim", settings.rig(), lambda: rig.sources, backoff=FAST_BACKOFF,
-                  enable_3d=False)
+    svc, seen = _watched(settings, rig)
     acq = svc.acquisition
-    seen: dict[str, list[int]] = {"left": [], "right": []}
-    acq.frame_listeners.append(lambda f: seen[f.sensor_id].append(f.seq))
     acq.start()
     try:
-        async with asyncio.timeout(20):
-            while min(len(v) for v in seen.values()) < 20:
-                await asyncio.sleep(0.05)
+        await _until_each_has(seen, 20, timeout_s=20)
     finally:
         await acq.stop()
     health = acq.health()

@@ -24,9 +24,10 @@ from pathlib import Path
 from typing import Any
 
 from fastapi.testclient import TestClient
+from service_settings import make_settings as make_settings
 
 from app.acquisition import Backoff
-from app.config import Settings, load_settings
+from app.config import Settings
 from app.main import create_app
 from app.snapshot import Snapshot
 from app.sources import SimRig, sim_rig
@@ -39,13 +40,6 @@ TARGET_XY_MM = (470.0, 500.0)
 TEST_BACKOFF = Backoff(initial_s=0.01, max_s=0.04, fail_after=4, open_timeout_s=20.0,
                        read_timeout_s=5.0)
 """Retry policy in tens of milliseconds: 0.01, 0.02, 0.04, 0.04, ... (failed from the 4th)."""
-
-
-def make_settings(tmp_path: Path, **values: Any) -> Settings:
-    """Settings from keywords only (no env, no files); state kept in ``tmp_path``."""
-    values.setdefault("data_dir", tmp_path)
-    values.setdefault("enable_3d", False)
-    return load_settings(values, use_env=False, search_default_files=False).settings
 
 
 @dataclass
