@@ -11,7 +11,7 @@ from typing import Any
 
 import uvicorn
 from fastapi.testclient import TestClient
-from service_settings import make_settings as make_settings
+from service_support import make_settings as make_settings
 
 from app.acquisition import Backoff
 from app.config import Settings

@@ -11,16 +11,25 @@ import asyncio
 import itertools
 import threading
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import pytest
+from service_support import frozen_heap
 from svc_helpers import FAST_BACKOFF, make_settings, static_rig
 
 from app.acquisition import FrameHandoff
 from app.main import Service
 from tracking.frames import ZoneFrame
 
+
+@pytest.fixture(autouse=True)
+def _quiet_heap() -> Iterator[None]:
+    """These tests count chip frames: no full collection of the runner's heap mid-test."""
+    with frozen_heap():
+        yield
 
 def _frame(seq: int) -> ZoneFrame:
     return ZoneFrame(sensor_id="left", t_s=float(seq), seq=seq,

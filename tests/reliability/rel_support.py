@@ -11,7 +11,6 @@ pipeline, hub and REST are the production code.
 from __future__ import annotations
 
 import contextlib
-import gc
 import itertools
 import logging
 import socket
@@ -24,7 +23,8 @@ from pathlib import Path
 from typing import Any
 
 from fastapi.testclient import TestClient
-from service_settings import make_settings as make_settings
+from service_support import frozen_heap
+from service_support import make_settings as make_settings
 
 from app.acquisition import Backoff
 from app.config import Settings
@@ -135,18 +135,13 @@ def observed_service(tmp_path: Path, firmware: Any, backoff: Backoff = TEST_BACK
     acq_log.addHandler(handler)
     old_level = acq_log.level
     acq_log.setLevel(logging.INFO)
-    # as ``serve`` does at start-up: a full collection of the test runner's whole heap would
-    # otherwise stall every thread for tens of milliseconds mid-test
-    gc.collect()
-    gc.freeze()
     try:
-        with TestClient(app) as client:
+        with frozen_heap(), TestClient(app) as client:
             obs = ObservedService(client, rig, settings, service, retries=handler.records)
             service.hub.add_listener(obs.on_snapshot)
             service.acquisition.frame_listeners.append(obs.on_frame)
             yield obs
     finally:
-        gc.unfreeze()
         acq_log.removeHandler(handler)
         acq_log.setLevel(old_level)
 
