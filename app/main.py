@@ -33,7 +33,7 @@ from app.metrics import Metrics
 from app.snapshot import Mode
 from app.sources import FrameSource
 from app.state_store import StateStore
-from app.ws import ADMISSION_BURST, ADMISSION_RATE_HZ, AdmissionPacer
+from app.ws import ADMISSION_BURST, ADMISSION_RATE_HZ, RateLimit
 from tracking.geometry import Rig
 
 log = logging.getLogger(__name__)
@@ -76,7 +76,7 @@ class Service:
         self.controller = Controller(self.acquisition, self.store)
         self.scene3d: Any = None
         self.ws_clients = 0
-        self.ws_admission = AdmissionPacer(ADMISSION_RATE_HZ, ADMISSION_BURST)
+        self.ws_admission = RateLimit(ADMISSION_RATE_HZ, ADMISSION_BURST)
         self.started_s = time.monotonic()
 
     def _default_pipeline_factory(self, rig: Rig, estimator: str, background: Any) -> Any:

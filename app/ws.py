@@ -35,7 +35,7 @@ MESSAGE_RATE_HZ = 10.0
 MESSAGE_BURST = 20
 ADMISSION_RATE_HZ = 100.0
 ADMISSION_BURST = 10
-"""New WebSocket clients admitted per second (see :class:`AdmissionPacer`)."""
+"""New WebSocket clients admitted per second (see :class:`RateLimit`)."""
 
 
 def origin_allowed(websocket: WebSocket, settings: Settings) -> bool:
@@ -52,32 +52,16 @@ def origin_allowed(websocket: WebSocket, settings: Settings) -> bool:
     return bool(host) and origin == f"{scheme}://{host}"
 
 
-class TokenBucket:
-    """``rate_hz`` messages per second on average, bursts up to ``burst``."""
+class RateLimit:
+    """``rate_hz`` events per second on average, bursts of up to ``burst`` at once.
 
-    def __init__(self, rate_hz: float, burst: int) -> None:
-        self.rate_hz = rate_hz
-        self.burst = float(burst)
-        self.tokens = float(burst)
-        self.at_s = time.monotonic()
-
-    def take(self) -> bool:
-        now = time.monotonic()
-        self.tokens = min(self.burst, self.tokens + (now - self.at_s) * self.rate_hz)
-        self.at_s = now
-        if self.tokens < 1.0:
-            return False
-        self.tokens -= 1.0
-        return True
-
-
-class AdmissionPacer:
-    """Spaces WebSocket admissions to ``rate_hz`` (bursts of ``burst`` pass at once).
-
-    Two hundred dashboards reconnecting at once (a restart, a network blip) would otherwise
-    make the event loop do nothing but handshakes for a fifth of a second; the sensors'
-    reading threads, which need the same GIL, then miss chip frames. A paced client only
-    waits a little longer for its ``101``.
+    Each event is given a slot ``1 / rate_hz`` after the previous one, but never earlier
+    than a burst's worth before now (a token bucket, kept as the next free slot). A client's
+    messages use :meth:`take`, which refuses an event that has no slot yet; admissions use
+    :meth:`wait`, which books the next slot and sleeps until it: two hundred dashboards
+    reconnecting at once (a restart, a network blip) would otherwise make the event loop do
+    nothing but handshakes, and the sensors' reading threads, which need the same GIL,
+    would miss chip frames. A paced client only waits a little longer for its ``101``.
     """
 
     def __init__(self, rate_hz: float, burst: int, *,
@@ -89,12 +73,24 @@ class AdmissionPacer:
         self._clock = clock
         self._sleep = sleep
 
-    async def wait(self) -> None:
-        """Return when this client's turn comes (at once while within the burst)."""
+    def _slot(self, now: float) -> float:
+        return max(self.next_s, now - self.burst_s)
+
+    def take(self) -> bool:
+        """Count an event now; False (and nothing counted) when it is over the limit."""
         now = self._clock()
-        slot = max(self.next_s, now - self.burst_s)
+        slot = self._slot(now)
+        if slot - now > 1e-9:  # 1e-9: not just rounding of the burst arithmetic
+            return False
         self.next_s = slot + self.interval_s
-        if slot - now > 1e-9:  # not just rounding of the burst arithmetic
+        return True
+
+    async def wait(self) -> None:
+        """Book the next slot and return when it comes (at once while within the burst)."""
+        now = self._clock()
+        slot = self._slot(now)
+        self.next_s = slot + self.interval_s
+        if slot - now > 1e-9:
             await self._sleep(slot - now)
 
 
@@ -175,7 +171,7 @@ async def _send_loop(websocket: WebSocket, svc: Any, sub: Any, client: _Client) 
 
 async def _receive_loop(websocket: WebSocket, client: _Client) -> tuple[int | None, str]:
     """Handle client commands; returns the close code to use (None: the client left)."""
-    bucket = TokenBucket(MESSAGE_RATE_HZ, MESSAGE_BURST)
+    bucket = RateLimit(MESSAGE_RATE_HZ, MESSAGE_BURST)
     while True:
         message = await websocket.receive()
         if message["type"] == "websocket.disconnect":

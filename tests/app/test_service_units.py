@@ -11,7 +11,7 @@ from app.acquisition import Backoff
 from app.hub import Hub
 from app.snapshot import Snapshot
 from app.state_store import StateStore
-from app.ws import AdmissionPacer
+from app.ws import RateLimit
 from tracking.geometry import Rig
 from tracking.result import TrackResult
 
@@ -72,7 +72,7 @@ async def test_websocket_admissions_pass_in_a_burst_then_one_per_interval() -> N
     async def sleep(seconds: float) -> None:
         waited.append(round(seconds, 6))
 
-    pacer = AdmissionPacer(100.0, 10, clock=lambda: now[0], sleep=sleep)
+    pacer = RateLimit(100.0, 10, clock=lambda: now[0], sleep=sleep)
     for _ in range(30):  # 30 clients arrive at the same instant
         await pacer.wait()
     # 10 go straight through; the other 20 wait their turn, 10 ms apart
@@ -84,3 +84,15 @@ async def test_websocket_admissions_pass_in_a_burst_then_one_per_interval() -> N
     for _ in range(10):
         await pacer.wait()
     assert waited == []
+
+
+def test_client_messages_pass_in_a_burst_then_at_the_rate_and_refusals_cost_nothing() -> None:
+    now = [50.0]
+    limit = RateLimit(10.0, 20, clock=lambda: now[0])
+    assert all(limit.take() for _ in range(20))  # the burst
+    assert not limit.take()                      # the 21st at the same instant
+    assert not limit.take()                      # refusing again books nothing
+    now[0] += 0.1                                # one interval at 10/s
+    assert limit.take() and not limit.take()
+    now[0] += 10.0                               # a long quiet spell refills the burst only
+    assert sum(limit.take() for _ in range(30)) == 20
