@@ -14,6 +14,7 @@ import orjson
 
 from app import __version__
 from app.snapshot import SensorHealth, Snapshot
+from drivers.sim import BOARD_LENGTH_MM, BRACKET_DEPTH_MM
 from tracking.frames import ZoneFrame
 from tracking.geometry import Rig, grid_size, zone_angles_deg
 from tracking.result import ZONE_REASONS, TrackResult
@@ -125,18 +126,14 @@ def frame_message(snap: Snapshot) -> dict[str, Any]:
     return body
 
 
-FRAME_SIDE_MM = 1000.0
-BRACKET_DEPTH_MM = 25.0
-"""The paper's frame: 1 m boards; the sensors' brackets sit this far in front of the back."""
-
-
 def frame_layout(rig: Rig) -> dict[str, float]:
-    """The 1 m frame centred on the first two sensors, back board just behind them."""
+    """The paper's 1 m frame (the simulator's boards) centred on the first two sensors,
+    the back board's inner face just behind them."""
     xs = [s.x_mm for s in rig.sensors[:2]] or [470.0]
     ys = [s.y_mm for s in rig.sensors[:2]] or [0.0]
     centre_x = (min(xs) + max(xs)) / 2.0 if len(xs) > 1 else xs[0] + 470.0
-    return {"x0_mm": centre_x - FRAME_SIDE_MM / 2.0, "y0_mm": min(ys) - BRACKET_DEPTH_MM,
-            "side_mm": FRAME_SIDE_MM}
+    return {"x0_mm": centre_x - BOARD_LENGTH_MM / 2.0, "y0_mm": min(ys) - BRACKET_DEPTH_MM,
+            "side_mm": BOARD_LENGTH_MM}
 
 
 def rig_info(rig: Rig) -> dict[str, Any]:
