@@ -275,15 +275,10 @@ class _ZoneGeometry:
 
 def frame_boxes(baseline_mm: float, mount_height_mm: float) -> list[Box]:
     """The paper's three boards as boxes (see the module docstring for the layout)."""
-    inner_gap = BOARD_LENGTH_MM - 2 * BOARD_THICKNESS_MM
-    side_clear = (inner_gap - baseline_mm) / 2.0  # optical centre to side-board face
-    x_left = -side_clear  # inner face of the left board
-    x_right = baseline_mm + side_clear
-    y_back = -BRACKET_DEPTH_MM
+    x_left, y_back, x_right, y_far = frame_interior_mm(baseline_mm)  # inner faces
     z_hi = BOARD_TOP_ABOVE_SENSOR_MM
     z_lo = max(z_hi - BOARD_HEIGHT_MM, -mount_height_mm)  # never below the floor
     t = BOARD_THICKNESS_MM
-    y_far = y_back + BOARD_LENGTH_MM
     return [
         Box((x_left - t, y_back - t, z_lo), (x_right + t, y_back, z_hi), BOARD_REFLECTANCE,
             "back board"),
@@ -296,6 +291,7 @@ def frame_boxes(baseline_mm: float, mount_height_mm: float) -> list[Box]:
 
 def frame_interior_mm(baseline_mm: float = 940.0) -> tuple[float, float, float, float]:
     """(x0, y0, x1, y1) of the space inside the frame's boards, open side at y1."""
+    # optical centre to the side board's inner face
     side_clear = (BOARD_LENGTH_MM - 2 * BOARD_THICKNESS_MM - baseline_mm) / 2.0
     return (-side_clear, -BRACKET_DEPTH_MM, baseline_mm + side_clear,
             -BRACKET_DEPTH_MM + BOARD_LENGTH_MM)
