@@ -6,6 +6,7 @@ from __future__ import annotations
 import re
 import socket
 import threading
+from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
@@ -45,39 +46,40 @@ def test_start_stop_twice_leaves_no_threads_and_frees_the_port(settings: Setting
     scene.stop()  # a second stop is harmless
 
 
-def test_busy_port_is_refused_naming_the_port(settings: Settings) -> None:
+@pytest.fixture
+def busy_port() -> Iterator[int]:
+    """A 127.0.0.1 port another socket is listening on for the whole test."""
     with socket.socket() as holder:
         holder.bind(("127.0.0.1", 0))
         holder.listen()
-        busy = holder.getsockname()[1]
-        before = _thread_ids()
-        scene = Scene3D(settings, settings.rig(), None, host="127.0.0.1", port=busy)
-        with pytest.raises(Scene3DError, match=rf"viser port {busy} .*already in use.*"
-                                               r"--viser-port.*--no-3d"):
-            scene.start()
-        assert not scene.running
-        assert wait_until(lambda: _thread_ids() <= before)
+        yield holder.getsockname()[1]
 
 
-def test_viser_port_hop_is_undone_and_reported(settings: Settings,
+def test_busy_port_is_refused_naming_the_port(settings: Settings, busy_port: int) -> None:
+    before = _thread_ids()
+    scene = Scene3D(settings, settings.rig(), None, host="127.0.0.1", port=busy_port)
+    with pytest.raises(Scene3DError, match=rf"viser port {busy_port} .*already in use.*"
+                                           r"--viser-port.*--no-3d"):
+        scene.start()
+    assert not scene.running
+    assert wait_until(lambda: _thread_ids() <= before)
+
+
+def test_viser_port_hop_is_undone_and_reported(settings: Settings, busy_port: int,
                                                monkeypatch: pytest.MonkeyPatch) -> None:
     """Second line of defence: if the port is taken between our check and viser's bind,
     viser hops to the next port; we stop it there and raise instead of serving."""
     monkeypatch.setattr("app.scene3d.check_port_free", lambda host, port: None)
-    with socket.socket() as holder:
-        holder.bind(("127.0.0.1", 0))
-        holder.listen()
-        busy = holder.getsockname()[1]
-        before = _thread_ids()
-        scene = Scene3D(settings, settings.rig(), None, host="127.0.0.1", port=busy)
-        with pytest.raises(Scene3DError, match=rf"viser port {busy} .*would have moved to "
-                                               r"(\d+)") as info:
-            scene.start()
-        hopped = int(re.search(r"moved to (\d+)", str(info.value)).group(1))  # type: ignore[union-attr]
-        assert hopped != busy
-        assert not scene.running
-        assert not _connectable(hopped)
-        assert wait_until(lambda: _thread_ids() <= before)
+    before = _thread_ids()
+    scene = Scene3D(settings, settings.rig(), None, host="127.0.0.1", port=busy_port)
+    with pytest.raises(Scene3DError, match=rf"viser port {busy_port} .*would have moved to "
+                                           r"(\d+)") as info:
+        scene.start()
+    hopped = int(re.search(r"moved to (\d+)", str(info.value)).group(1))  # type: ignore[union-attr]
+    assert hopped != busy_port
+    assert not scene.running
+    assert not _connectable(hopped)
+    assert wait_until(lambda: _thread_ids() <= before)
 
 
 def test_configured_port_is_used_exactly(settings: Settings) -> None:
