@@ -17,7 +17,7 @@ def _extras(record: logging.LogRecord) -> dict[str, Any]:
 
 
 class TextFormatter(logging.Formatter):
-    """``2026-12-13T19:00:00.123Z INFO  app.acquisition  message key=value``."""
+    """``2026-12-13T19:00:00.123Z INFO  app.service.acquisition  message key=value``."""
 
     def format(self, record: logging.LogRecord) -> str:
         stamp = time.strftime("%Y-%m-%dT%H:%M:%S", time.gmtime(record.created))

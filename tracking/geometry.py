@@ -1,6 +1,6 @@
 """Sensor poses and the direction every VL53L7CX zone looks at: defined here, once.
 
-The simulator (``drivers/sim.py``), the estimators, the dashboard and the 3D scene all take
+The simulator (``drivers/sim/scene.py``), the estimators, the dashboard and the 3D scene all take
 zone directions from this module, so a change of convention happens in one place.
 
 Coordinate frame (``contracts.md``): millimetres, origin at the optical centre of sensor

@@ -1,1 +1,2 @@
-"""Benchmark modules: one per area, each registering functions with ``app.bench.benchmark``."""
+"""Benchmark modules: one per area, each registering functions with
+``app.benchmarks.framework.benchmark``."""

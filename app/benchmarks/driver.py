@@ -4,11 +4,11 @@ from __future__ import annotations
 
 import time
 
-from app.bench import BenchOptions, Figures, benchmark, time_call
+from app.benchmarks.framework import BenchOptions, Figures, benchmark, time_call
 from drivers import registers as R
 from drivers.emulator import EmulatedBus, ManualClock
 from drivers.firmware import load_firmware
-from drivers.sim import Scene
+from drivers.sim.scene import Scene
 from drivers.vl53l7cx import VL53L7CX, FrameLayout, frame_layout
 
 UPLOAD_CHUNK_BYTES = 4096

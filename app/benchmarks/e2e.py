@@ -2,7 +2,7 @@
 
 For each chip setting (4x4 at 60 Hz, 8x8 at 15 Hz) a ``tof-tracker serve --sim`` process
 (3D scene on) is started on free 127.0.0.1 ports; for each N, N reading clients and one
-that never reads connect (``app.loadgen``) and, after a warm-up, everything is measured
+that never reads connect (``app.benchmarks.loadgen``) and, after a warm-up, everything is measured
 for ``--seconds`` (default 5; 3 with ``--quick``, which also only runs N = 1 and 10):
 
 * ``sensor_to_client_ms``: newest sensor frame read -> client receipt (p50/p99/max), on the
@@ -16,7 +16,8 @@ for ``--seconds`` (default 5; 3 with ``--quick``, which also only runs N = 1 and
   of the service process; ``loadgen_cpu_percent`` of the clients (same machine: a saturated
   load generator adds its own queueing to the latency) and the 1-minute load average;
 * ``machine_stalls_over_10ms``: wake-ups of a separate do-nothing process
-  (``app.stall_probe``) that came over 10 ms late, in the window and while connecting: the
+  (``app.benchmarks.stall_probe``) that came over 10 ms late, in the window and while
+  connecting: the
   machine stopping everything, which no service can hide (a frame lost then is the
   machine's);
 * ``stalled_client_rss_growth_mb``: service RSS at the end of the window minus at its start
@@ -44,9 +45,9 @@ from typing import Any
 import httpx
 import numpy as np
 
-from app.bench import BenchOptions, Figures, benchmark
-from app.loadgen import LoadResult, run_load
-from app.stall_probe import parse as parse_stalls
+from app.benchmarks.framework import BenchOptions, Figures, benchmark
+from app.benchmarks.loadgen import LoadResult, run_load
+from app.benchmarks.stall_probe import parse as parse_stalls
 
 SETTINGS = (("4x4_60hz", 16, 60), ("8x8_15hz", 64, 15))
 CLIENTS_FULL = (1, 10, 100, 200)
@@ -150,7 +151,7 @@ def _one_load(pid: int, port: int, readers: int, seconds: float) -> Figures:
     window_rss: list[int] = []
     window_health: list[dict[str, Any]] = []
     window_at_s: list[float] = []
-    probe = subprocess.Popen([sys.executable, "-m", "app.stall_probe"],
+    probe = subprocess.Popen([sys.executable, "-m", "app.benchmarks.stall_probe"],
                              stdout=subprocess.PIPE, text=True)
 
     async def load_and_sample() -> LoadResult:

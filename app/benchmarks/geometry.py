@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from app.bench import BenchOptions, Figures, benchmark, time_call
+from app.benchmarks.framework import BenchOptions, Figures, benchmark, time_call
 from tracking.geometry import Rig, zone_points_mm
 
 

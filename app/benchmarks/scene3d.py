@@ -16,11 +16,11 @@ import time
 
 import viser
 
-from app.bench import BenchOptions, Figures, benchmark
+from app.benchmarks.framework import BenchOptions, Figures, benchmark
 from app.config import _bare_settings
-from app.scene3d import Scene3D
-from app.snapshot import SensorHealth, Snapshot
-from drivers.sim import Scene
+from app.scene3d.server import Scene3D
+from app.service.snapshot import SensorHealth, Snapshot
+from drivers.sim.scene import Scene
 from tracking.result import TrackResult
 
 CASES = ((16, 60), (64, 15))

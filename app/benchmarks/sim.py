@@ -6,9 +6,9 @@ The emulator calls it for every frame of every chip (up to 60 Hz x 2 sensors at 
 
 from __future__ import annotations
 
-from app.bench import BenchOptions, Figures, benchmark, time_call
+from app.benchmarks.framework import BenchOptions, Figures, benchmark, time_call
 from drivers.recording import RecordingHeader, RecordingWriter, open_recording
-from drivers.sim import Scene
+from drivers.sim.scene import Scene
 from tracking.geometry import Rig
 
 

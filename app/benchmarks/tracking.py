@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import itertools
 
-from app.bench import BenchOptions, Figures, benchmark, time_call
-from drivers.sim import Scene
+from app.benchmarks.framework import BenchOptions, Figures, benchmark, time_call
+from drivers.sim.scene import Scene
 from tracking.best import BestEstimator
 from tracking.frames import ZoneFrame
 from tracking.geometry import Rig

@@ -9,7 +9,7 @@ import sys
 from typing import Any
 
 from app import __version__
-from app.bench import BenchOptions, registry, run
+from app.benchmarks.framework import BenchOptions, registry, run
 from app.errors import CliError
 
 

@@ -115,7 +115,7 @@ def probe_sensors(settings: Settings, devices: list[str],
 
 def _sim_opener(settings: Settings) -> tuple[list[str], Callable[[int], Any]]:
     from drivers.emulator import EmulatedBus
-    from drivers.sim import Scene
+    from drivers.sim.scene import Scene
 
     scene = Scene.paper_rig()
     by_bus: dict[int, list[str]] = {}

@@ -1,6 +1,6 @@
 """``tof-tracker record OUT --seconds S [--sim SCENARIO]``: record sensors in real time.
 
-Both paths go through the same frame sources the service uses (``app/sources.py``): the
+Both paths go through the same frame sources the service uses (``app/service/sources.py``): the
 configured VL53L7CX chips through the driver, or, with ``--sim``, emulated chips
 (``drivers/emulator.py``) answering from a simulated scenario, through the same driver.
 Frames are stamped with seconds since the recording started; with ``--sim`` the
@@ -27,8 +27,8 @@ log = logging.getLogger(__name__)
 
 
 def register(sub: Any) -> None:
-    from drivers.scenarios import SCENARIOS
-    from drivers.sim import LIGHTINGS
+    from drivers.sim.scenarios import SCENARIOS
+    from drivers.sim.scene import LIGHTINGS
 
     parser = sub.add_parser(
         "record", help="record the sensors (or the simulated rig) to a file",
@@ -66,7 +66,7 @@ class _Clock:
 
 
 def _record(args: argparse.Namespace) -> int:
-    from drivers.scenarios import SCENARIOS
+    from drivers.sim.scenarios import SCENARIOS
 
     check_seconds(args.seconds)
     check_out(args.out, args.force)
@@ -78,7 +78,7 @@ def _record(args: argparse.Namespace) -> int:
     clock = _Clock()
     firmware = _firmware(settings)
     if args.sim is None:
-        from app.sources import chip_sources
+        from app.service.sources import chip_sources
 
         sources = chip_sources(settings, firmware)
         rig, meta, truth = settings.rig(), {"source": "live"}, None
@@ -99,9 +99,9 @@ def _firmware(settings: Any) -> Any:
 
 def _sim_sources(args: argparse.Namespace, settings: Any, firmware: Any, clock: _Clock
                  ) -> tuple[dict[str, Any], Any, dict[str, Any], Callable[[float], Any]]:
-    from app.sources import ChipSource
+    from app.service.sources import ChipSource
     from drivers.emulator import EmulatedBus
-    from drivers.scenarios import make_scenario
+    from drivers.sim.scenarios import make_scenario
     from drivers.vl53l7cx import VL53L7CX
     from tracking.geometry import Rig
 

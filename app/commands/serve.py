@@ -14,7 +14,7 @@ from typing import Any
 from app.commands._common import add_config_options, settings_from_args
 from app.config import LoadedSettings, Settings, load_settings
 from app.errors import CliError
-from app.snapshot import Mode
+from app.service.snapshot import Mode
 
 log = logging.getLogger("tof_tracker.serve")
 
@@ -117,7 +117,7 @@ def _load_calibration(path: Path | None) -> Any:
 
 def _replay_setup(args: argparse.Namespace, loaded: LoadedSettings) -> tuple[Settings, Any,
                                                                               Any]:
-    from app.sources import ReplaySource, ReplayTimeline
+    from app.service.sources import ReplaySource, ReplayTimeline
     from drivers.recording import RecordingError
 
     path: Path = args.replay
@@ -156,7 +156,7 @@ def _replay_setup(args: argparse.Namespace, loaded: LoadedSettings) -> tuple[Set
 def run(args: argparse.Namespace) -> int:
     import uvicorn
 
-    from app.main import create_app
+    from app.web.main import create_app
 
     loaded = settings_from_args(args)
     settings = loaded.settings
@@ -176,7 +176,7 @@ def run(args: argparse.Namespace) -> int:
             raise CliError(str(exc)) from None
     sim = None
     if mode == "sim":
-        from app.sources import sim_rig
+        from app.service.sources import sim_rig
 
         # the scene renders in a child process, as a real chip ranges on its own MCU
         sim = sim_rig(settings, firmware, render_process=True)

@@ -1,8 +1,8 @@
 """``tof-tracker simulate OUT --scenario NAME``: write a recording from the simulated rig.
 
 Frames of both sensors at the ranging rate plus truth lines, as fast as the simulator runs
-(no real-time pacing). The physics lives in ``drivers/sim.py``; scenarios in
-``drivers/scenarios.py``.
+(no real-time pacing). The physics lives in ``drivers/sim/scene.py``; scenarios in
+``drivers/sim/scenarios.py``.
 """
 
 from __future__ import annotations
@@ -19,8 +19,8 @@ MAX_SECONDS = 24 * 3600.0
 
 
 def register(sub: Any) -> None:
-    from drivers.scenarios import SCENARIOS
-    from drivers.sim import LIGHTINGS, TARGET_ORDERS
+    from drivers.sim.scenarios import SCENARIOS
+    from drivers.sim.scene import LIGHTINGS, TARGET_ORDERS
 
     parser = sub.add_parser(
         "simulate", help="write a recording (with truth) from the simulated rig",
@@ -96,8 +96,8 @@ def check_choice(flag: str, value: str | None, allowed: tuple[str, ...]) -> None
 
 def _simulate(args: argparse.Namespace) -> int:
     from drivers.recording import RecordingHeader, RecordingWriter
-    from drivers.scenarios import SCENARIOS, make_scenario
-    from drivers.sim import LIGHTINGS, TARGET_ORDERS
+    from drivers.sim.scenarios import SCENARIOS, make_scenario
+    from drivers.sim.scene import LIGHTINGS, TARGET_ORDERS
     from tracking.geometry import Rig
 
     check_choice("--scenario", args.scenario, SCENARIOS)

@@ -10,7 +10,7 @@ import pytest
 from fastapi.testclient import TestClient
 from svc_helpers import FAST_BACKOFF, both_ok, make_settings, static_rig, wait_for
 
-from app.main import create_app
+from app.web.main import create_app
 from drivers.firmware import load_firmware
 
 

@@ -13,10 +13,10 @@ import uvicorn
 from fastapi.testclient import TestClient
 from service_support import make_settings as make_settings
 
-from app.acquisition import Backoff
 from app.config import Settings
-from app.sources import SimRig, sim_rig
-from drivers.sim import Scene
+from app.service.acquisition import Backoff
+from app.service.sources import SimRig, sim_rig
+from drivers.sim.scene import Scene
 
 FAST_BACKOFF = Backoff(initial_s=0.02, max_s=0.1, fail_after=3, open_timeout_s=20.0,
                        read_timeout_s=5.0)

@@ -20,8 +20,8 @@ import pytest
 from service_support import frozen_heap
 from svc_helpers import FAST_BACKOFF, make_settings, static_rig
 
-from app.acquisition import FrameHandoff
-from app.main import Service
+from app.service.acquisition import FrameHandoff
+from app.web.main import Service
 from tracking.frames import ZoneFrame
 
 

@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from app.sources import ChipSource
+from app.service.sources import ChipSource
 from tracking.frames import ZoneFrame
 
 

@@ -22,9 +22,9 @@ from svc_helpers import wait_for
 from app.cli import main
 from app.commands.serve import _replay_setup, choose_mode, security_warnings
 from app.config import load_settings
-from app.main import create_app
+from app.web.main import create_app
 from drivers.recording import RecordingHeader, RecordingWriter
-from drivers.sim import Scene
+from drivers.sim.scene import Scene
 from tracking.geometry import Rig
 
 

@@ -9,9 +9,9 @@ from typing import Any
 from fastapi.testclient import TestClient
 from svc_helpers import FAST_BACKOFF, both_ok, make_settings, static_rig, wait_for
 
-from app.acquisition import Backoff
-from app.main import create_app
-from app.sources import ChipSource
+from app.service.acquisition import Backoff
+from app.service.sources import ChipSource
+from app.web.main import create_app
 
 
 def test_configured_but_absent_sensors_never_show_simulated_data(tmp_path: Path,

@@ -9,7 +9,7 @@ from typing import Any
 from fastapi.testclient import TestClient
 from svc_helpers import FAST_BACKOFF, both_ok, make_settings, static_rig, wait_for
 
-from app.main import create_app
+from app.web.main import create_app
 from drivers.recording import open_recording
 from tracking.frames import ZoneFrame
 

@@ -14,7 +14,7 @@ import orjson
 from svc_helpers import FAST_BACKOFF, live_server, make_settings, static_rig
 from websockets.sync.client import connect
 
-from app.main import create_app
+from app.web.main import create_app
 
 
 def _dropped_sends(base: str) -> float:

@@ -7,11 +7,11 @@ from pathlib import Path
 
 import pytest
 
-from app.acquisition import Backoff
-from app.hub import Hub
-from app.snapshot import Snapshot
-from app.state_store import StateStore
-from app.ws import RateLimit
+from app.service.acquisition import Backoff
+from app.service.hub import Hub
+from app.service.snapshot import Snapshot
+from app.service.state_store import StateStore
+from app.web.ws import RateLimit
 from tracking.geometry import Rig
 from tracking.result import TrackResult
 

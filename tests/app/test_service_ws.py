@@ -11,7 +11,7 @@ from fastapi.testclient import TestClient
 from starlette.websockets import WebSocketDisconnect
 from svc_helpers import FAST_BACKOFF, both_ok, make_settings, static_rig, wait_for
 
-from app.main import create_app
+from app.web.main import create_app
 
 
 def test_hello_then_frames_with_both_grids(sim_client: TestClient) -> None:

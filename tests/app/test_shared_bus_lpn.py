@@ -6,12 +6,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from app.bus_pool import BusPool
 from app.config import load_settings
-from app.sources import chip_sources
+from app.service.bus_pool import BusPool
+from app.service.sources import chip_sources
 from drivers.emulator import EmulatedBus
 from drivers.firmware import load_firmware
-from drivers.sim import Scene
+from drivers.sim.scene import Scene
 
 
 @pytest.fixture

@@ -12,7 +12,7 @@ import pytest
 from drivers.emulator import EmulatedBus, ManualClock
 from drivers.emulator_chip import ChipImage
 from drivers.firmware import FirmwareBundle, load_firmware, make_bundle
-from drivers.sim import Scene
+from drivers.sim.scene import Scene
 from drivers.vl53l7cx import VL53L7CX
 
 TARGET_XY_MM = (330.0, 330.0)

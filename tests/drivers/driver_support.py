@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from drivers.emulator import ManualClock
-from drivers.sim import Scene
+from drivers.sim.scene import Scene
 from drivers.vl53l7cx import VL53L7CX
 
 

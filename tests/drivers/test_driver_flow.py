@@ -14,7 +14,7 @@ from drivers import registers as R
 from drivers.buses import AddressPlan, assign_addresses
 from drivers.emulator import EmulatedBus
 from drivers.errors import SensorNotFound
-from drivers.sim import Scene
+from drivers.sim.scene import Scene
 from drivers.vl53l7cx import VL53L7CX
 
 

@@ -26,12 +26,12 @@ from fastapi.testclient import TestClient
 from service_support import frozen_heap
 from service_support import make_settings as make_settings
 
-from app.acquisition import Backoff
 from app.config import Settings
-from app.main import create_app
-from app.snapshot import Snapshot
-from app.sources import SimRig, sim_rig
-from drivers.sim import Scene
+from app.service.acquisition import Backoff
+from app.service.snapshot import Snapshot
+from app.service.sources import SimRig, sim_rig
+from app.web.main import create_app
+from drivers.sim.scene import Scene
 from tracking.frames import ZoneFrame
 
 TARGET_XY_MM = (470.0, 500.0)
@@ -58,7 +58,7 @@ class _RetryHandler(logging.Handler):
         self.records: list[RetryLog] = []
 
     def emit(self, record: logging.LogRecord) -> None:
-        # app.acquisition logs: "sensor %s: %s; %s, next attempt in %.1f s" with
+        # app.service.acquisition logs: "sensor %s: %s; %s, next attempt in %.1f s" with
         # args (sensor, error, state, delay) and extra={"sensor", "failures"}.
         if "next attempt" not in record.msg or not isinstance(record.args, tuple):
             return
@@ -131,7 +131,7 @@ def observed_service(tmp_path: Path, firmware: Any, backoff: Backoff = TEST_BACK
     app = create_app(settings, "sim", sources=lambda: rig.sources, backoff=backoff)
     service = app.state.service
     handler = _RetryHandler()
-    acq_log = logging.getLogger("app.acquisition")
+    acq_log = logging.getLogger("app.service.acquisition")
     acq_log.addHandler(handler)
     old_level = acq_log.level
     acq_log.setLevel(logging.INFO)

@@ -21,10 +21,10 @@ from hypothesis import HealthCheck, settings
 from rel_support import TARGET_XY_MM, TEST_BACKOFF, make_settings, uvicorn_on_loopback
 from schemathesis.specs.openapi.checks import positive_data_acceptance
 
-from app.main import create_app
-from app.sources import sim_rig
+from app.service.sources import sim_rig
+from app.web.main import create_app
 from drivers.firmware import load_firmware
-from drivers.sim import Scene
+from drivers.sim.scene import Scene
 
 EXAMPLES_PER_OPERATION = 12
 """Small enough that the whole module runs in well under two minutes on 2 shared cores."""

@@ -13,11 +13,11 @@ from typing import Any
 import pytest
 from rel_support import TARGET_XY_MM, TEST_BACKOFF, make_settings, uvicorn_on_loopback
 
-from app.loadgen import check_loopback, client_frame, frame_times, run_load
-from app.main import create_app
-from app.sources import sim_rig
-from app.stall_probe import parse as parse_stalls
-from drivers.sim import Scene
+from app.benchmarks.loadgen import check_loopback, client_frame, frame_times, run_load
+from app.benchmarks.stall_probe import parse as parse_stalls
+from app.service.sources import sim_rig
+from app.web.main import create_app
+from drivers.sim.scene import Scene
 
 
 @pytest.mark.parametrize("url", ["ws://example.com:8000/ws", "ws://10.0.0.5:8000/ws",
@@ -84,7 +84,7 @@ def test_client_frames_are_masked_as_rfc_6455_requires() -> None:
 def test_the_stall_probe_sees_the_machine_stop_it() -> None:
     # SIGSTOP is what a hypervisor taking the CPU away looks like from inside: the probe
     # reports one wake-up about that late, and nothing while it runs undisturbed
-    probe = subprocess.Popen([sys.executable, "-m", "app.stall_probe", "20"],
+    probe = subprocess.Popen([sys.executable, "-m", "app.benchmarks.stall_probe", "20"],
                              stdout=subprocess.PIPE, text=True)
     try:
         time.sleep(1.0)  # interpreter start-up, then quiet ticking

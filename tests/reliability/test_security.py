@@ -16,7 +16,7 @@ import httpx
 import pytest
 from rel_support import ObservedService, free_port, observed_service
 
-import app.auth
+import app.web.auth
 
 TOKEN = "s3cret-token"
 
@@ -93,7 +93,7 @@ def test_token_compare_is_constant_time(guarded: ObservedService,
         calls.append((a, b))
         return real(a, b)
 
-    monkeypatch.setattr(app.auth.hmac, "compare_digest", spy)
+    monkeypatch.setattr(app.web.auth.hmac, "compare_digest", spy)
     response = guarded.client.post("/api/pause", headers={"authorization": "Bearer guess"})
     assert response.status_code == 401
     assert calls == [(b"guess", TOKEN.encode())]

@@ -14,7 +14,7 @@ from typing import Any
 import pytest
 
 from drivers.emulator import EmulatedBus, ManualClock
-from drivers.sim import Scene
+from drivers.sim.scene import Scene
 from drivers.vl53l7cx import VL53L7CX
 
 

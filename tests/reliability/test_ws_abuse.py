@@ -1,6 +1,6 @@
 """WebSocket clients that misbehave: refused with the documented close code, nobody else hurt.
 
-Close codes (``app/ws.py``): 1003 a message that is not a valid command, 1009 a message
+Close codes (``app/web/ws.py``): 1003 a message that is not a valid command, 1009 a message
 over 4096 bytes, 1008 too many messages (over 10/s after a burst of 20) or a foreign
 Origin, 1013 server full. After each abuse a well-behaved client that was connected all
 along must still receive consecutive snapshots and ``/api/health`` must still answer.

@@ -7,7 +7,7 @@ from collections.abc import Iterator
 import pytest
 
 from app.config import Settings, _bare_settings
-from app.scene3d import Scene3D
+from app.scene3d.server import Scene3D
 
 
 @pytest.fixture

@@ -1,6 +1,6 @@
 """Synthetic snapshots for the 3D scene tests, built from real ZoneFrame / TrackResult.
 
-``scene_snapshot`` takes its frames from the simulator (``drivers/sim.py``) for pictures
+``scene_snapshot`` takes its frames from the simulator (``drivers/sim/scene.py``) for pictures
 and coalescing tests; the handle tests use hand-picked distances instead.
 """
 
@@ -10,8 +10,8 @@ import time
 
 import numpy as np
 
-from app.snapshot import SensorHealth, Snapshot
-from drivers.sim import Scene
+from app.service.snapshot import SensorHealth, Snapshot
+from drivers.sim.scene import Scene
 from tracking.frames import TargetStatus, ZoneFrame
 from tracking.geometry import Rig, zone_points_mm
 from tracking.result import TrackResult, ZoneExplanation

@@ -11,7 +11,7 @@ from scene3d_support import RecordingController, ViserProtocolClient, wait_until
 from scene3d_synth import scene_snapshot
 
 from app.config import Settings, _bare_settings
-from app.scene3d import AUTH_NOTE, Scene3D
+from app.scene3d.server import AUTH_NOTE, Scene3D
 
 
 async def _wait_for(predicate: object, timeout_s: float = 10.0) -> bool:

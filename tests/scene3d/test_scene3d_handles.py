@@ -9,8 +9,8 @@ import viser.transforms as vtf
 from scene3d_support import wait_until
 from scene3d_synth import NO_TARGET, VALID, frame, scene_snapshot, snapshot
 
-from app.scene3d import Scene3D
-from app.scene3d_build import GREY, INVALID_RAY_MM, SENSOR_STATE_COLORS, distance_colors
+from app.scene3d.build import GREY, INVALID_RAY_MM, SENSOR_STATE_COLORS, distance_colors
+from app.scene3d.server import Scene3D
 from tracking.geometry import Rig, zone_points_mm, zone_rays_world
 from tracking.result import TrackResult, ZoneExplanation
 

@@ -14,7 +14,7 @@ import pytest
 from scene3d_support import wait_until
 
 from app.config import Settings
-from app.scene3d import Scene3D, Scene3DError, check_client_bundled, check_platform
+from app.scene3d.server import Scene3D, Scene3DError, check_client_bundled, check_platform
 
 
 def _connectable(port: int) -> bool:
@@ -69,7 +69,7 @@ def test_viser_port_hop_is_undone_and_reported(settings: Settings, busy_port: in
                                                monkeypatch: pytest.MonkeyPatch) -> None:
     """Second line of defence: if the port is taken between our check and viser's bind,
     viser hops to the next port; we stop it there and raise instead of serving."""
-    monkeypatch.setattr("app.scene3d.check_port_free", lambda host, port: None)
+    monkeypatch.setattr("app.scene3d.server.check_port_free", lambda host, port: None)
     before = _thread_ids()
     scene = Scene3D(settings, settings.rig(), None, host="127.0.0.1", port=busy_port)
     with pytest.raises(Scene3DError, match=rf"viser port {busy_port} .*would have moved to "

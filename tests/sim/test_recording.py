@@ -17,7 +17,7 @@ from drivers.recording import (
     open_recording,
     read_header,
 )
-from drivers.sim import Scene
+from drivers.sim.scene import Scene
 from tracking.frames import OPTIONAL_FIELDS, ZoneFrame
 from tracking.geometry import Rig
 

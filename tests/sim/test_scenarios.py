@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 
 from drivers.recording import Truth
-from drivers.scenarios import SCENARIOS, make_scenario
-from drivers.sim import frame_interior_mm, scenario
+from drivers.sim.scenarios import SCENARIOS, make_scenario
+from drivers.sim.scene import frame_interior_mm
 from tracking.frames import ZoneFrame
 
 
 @pytest.mark.parametrize("name", SCENARIOS)
 def test_every_scenario_yields_both_sensors_at_the_ranging_rate(name):
-    scen = scenario(name, seed=1, resolution=16, ranging_hz=30)
+    scen = make_scenario(name, seed=1, resolution=16, ranging_hz=30)
     items = list(scen.items(1.0))
     frames = [i for i in items if isinstance(i, ZoneFrame)]
     # 1 s at 30 Hz: ticks 0 .. 29 -> 30 frames per sensor, in time order.

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from drivers.scenarios import make_scenario
-from drivers.sim import Scene
-from drivers.sim_raycast import Plane
+from drivers.sim.raycast import Plane
+from drivers.sim.scenarios import make_scenario
+from drivers.sim.scene import Scene
 from tracking.frames import TargetStatus
 from tracking.geometry import Rig, SensorPose
 

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from drivers.sim import Scene, SimTarget
-from drivers.sim_motion import Still
-from drivers.sim_raycast import Box, Plane
+from drivers.sim.motion import Still
+from drivers.sim.raycast import Box, Plane
+from drivers.sim.scene import Scene, SimTarget
 from tracking.frames import TargetStatus
 from tracking.geometry import Rig, SensorPose, zone_angles_deg, zone_row_col
 
@@ -256,7 +256,7 @@ def test_roll_180_turns_the_grid_upside_down_and_mirrors_it():
 
 
 def test_sensor_error_shifts_range_and_turns_the_real_pose():
-    from drivers.sim import SensorError
+    from drivers.sim.scene import SensorError
 
     # Range: 1000 mm wall, scale 1.01 and offset +10 -> 1000 * 1.01 + 10 = 1020 mm.
     ranged = Scene(rig=ONE, planes=[wall_ahead(1000.0)], boxes=[], targets=[], noise=False,

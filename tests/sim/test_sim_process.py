@@ -9,8 +9,8 @@ import time
 import numpy as np
 import pytest
 
-from drivers.sim import Scene
-from drivers.sim_process import SceneProcess
+from drivers.sim.process import SceneProcess
+from drivers.sim.scene import Scene
 from tracking.frames import ZoneFrame
 
 FIELDS = ("distance_mm", "target_status", "nb_target_detected", "range_sigma_mm",
@@ -18,7 +18,7 @@ FIELDS = ("distance_mm", "target_status", "nb_target_detected", "range_sigma_mm"
 
 
 def _walking_scene() -> Scene:
-    from drivers.scenarios import make_scenario
+    from drivers.sim.scenarios import make_scenario
 
     scene: Scene = make_scenario("walk").scene
     return scene

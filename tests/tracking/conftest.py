@@ -7,7 +7,7 @@ from collections.abc import Sequence
 import numpy as np
 import pytest
 
-from drivers.sim import Scene
+from drivers.sim.scene import Scene
 from tracking.background import BackgroundModel
 from tracking.frames import TargetStatus, ZoneFrame
 

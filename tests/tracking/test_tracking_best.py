@@ -30,7 +30,7 @@ def test_best_noise_free_within_2mm_over_the_frame(
         resolution: int, backgrounds: dict[int, BackgroundModel]) -> None:
     # Every one of the 56 spots within 2 mm (issue 8). The data are the simulator's integer
     # millimetres, so a zone's distance carries up to 0.5 mm of rounding; the simulator
-    # samples each zone with sub-rays 0.75 degrees apart (drivers/sim.py), the estimator
+    # samples each zone with sub-rays 0.75 degrees apart (drivers/sim/scene.py), the estimator
     # integrates the cone continuously (tracking.model.arc_returns): neither the rounding
     # nor the remaining sampling ripple of the simulator may move the fit by 2 mm.
     errs = _errors(resolution, backgrounds[resolution])
@@ -115,7 +115,7 @@ def test_pitched_rig_uses_the_sampled_model_and_still_tracks() -> None:
     # rig (measured: 0.7 mm off at this spot), so the fit must land within 2 mm.
     from dataclasses import replace
 
-    from drivers.sim import Scene
+    from drivers.sim.scene import Scene
 
     scene = Scene.paper_rig((450.0, 500.0), noise=False)
     pitched = replace(scene.rig, sensors=tuple(replace(p, pitch_deg=3.0)

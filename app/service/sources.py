@@ -15,8 +15,8 @@ from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any, Protocol
 
-from app.bus_pool import BusPool
 from app.config import Settings
+from app.service.bus_pool import BusPool
 from drivers.buses import open_bus as open_i2c_bus
 from drivers.errors import FirmwareError
 from tracking.frames import ZoneFrame
@@ -287,7 +287,7 @@ def chip_sources(settings: Settings, firmware: Any, *,
     """Real sensors: one shared bus object per I2C bus, the driver on top.
 
     Sensors with an ``lpn_gpio`` are moved to their configured address at every
-    (re-)initialisation that finds them elsewhere (see :mod:`app.bus_pool`), so one bus can
+    (re-)initialisation that finds them elsewhere (see :mod:`app.service.bus_pool`), so one bus can
     carry several sensors and a chip that lost power is re-addressed before its re-init.
     """
     from drivers.vl53l7cx import VL53L7CX
@@ -315,16 +315,17 @@ def sim_scene(settings: Settings) -> tuple[Any, float | None]:
 
     Returns the scene and the scenario's duration (None for a static scene).
     """
-    from drivers import sim
+    from drivers.sim.scenarios import make_scenario
+    from drivers.sim.scene import Scene
 
     try:
-        scen = sim.scenario("walk", resolution=settings.resolution,
+        scen = make_scenario("walk", resolution=settings.resolution,
                             ranging_hz=settings.ranging_hz)
         return scen.scene, float(scen.duration_s)
     except (KeyError, ValueError, AttributeError) as exc:
         log.warning("sim: no 'walk' scenario (%s); using a static target at %s", exc,
                     SIM_STATIC_TARGET_MM)
-        return sim.Scene.paper_rig(target_xy_mm=SIM_STATIC_TARGET_MM), None
+        return Scene.paper_rig(target_xy_mm=SIM_STATIC_TARGET_MM), None
 
 
 @dataclasses.dataclass
@@ -335,7 +336,7 @@ class SimRig:
     buses: dict[str, Any]
     sources: dict[str, FrameSource]
     renderer: Any = None
-    """The :class:`drivers.sim_process.SceneProcess` rendering the scene, if any."""
+    """The :class:`drivers.sim.process.SceneProcess` rendering the scene, if any."""
 
     def close(self) -> None:
         """Stop the rendering process (if there is one)."""
@@ -359,7 +360,7 @@ def sim_rig(settings: Settings, firmware: Any, scene: Any = None,
         scene, duration_s = sim_scene(settings)
     renderer = None
     if render_process:
-        from drivers.sim_process import SceneProcess
+        from drivers.sim.process import SceneProcess
 
         renderer = SceneProcess(scene)
     clock = _looping_clock(duration_s)

@@ -1,6 +1,6 @@
 """What the 3D scene shows: nodes created once per rig, then updated in place per snapshot.
 
-Kept apart from the server lifecycle (``app/scene3d.py``) so the drawing can be read and
+Kept apart from the server lifecycle (``app/scene3d/server.py``) so the drawing can be read and
 tested on its own. Our API is in millimetres; the scene is in metres (viser's world units),
 in the ``contracts.md`` frame: origin at sensor ``left``, +x toward ``right``, +y into the
 frame toward its open side, +z up. Zone directions come from ``tracking.geometry`` only.
@@ -16,14 +16,14 @@ import viser
 import viser.transforms as vtf
 from numpy.typing import NDArray
 
-from app.snapshot import Snapshot
-from drivers.sim import MOUNT_HEIGHT_MM, frame_boxes, frame_interior_mm
+from app.service.snapshot import Snapshot
+from drivers.sim.scene import MOUNT_HEIGHT_MM, frame_boxes, frame_interior_mm
 from tracking.frames import ZoneFrame
 from tracking.geometry import FOV_DEG, Rig, SensorPose, zone_points_mm, zone_rays_world
 
 MM_TO_M = 1e-3
 
-# The paper's frame as the simulator models it (drivers/sim.py: three boards, open +y side,
+# The paper's frame as the simulator models it (drivers/sim/scene.py: three boards, open +y side,
 # sensors 500 mm above the floor): the view and the simulated returns agree. The real rig's
 # board sizes and mount height are not configuration, so this is a drawing, not a claim.
 FLOOR_Z_MM = -MOUNT_HEIGHT_MM

@@ -11,7 +11,7 @@ import asyncio
 import logging
 from collections.abc import Callable
 
-from app.snapshot import Snapshot
+from app.service.snapshot import Snapshot
 
 log = logging.getLogger(__name__)
 

@@ -6,7 +6,8 @@ only stalls when the machine does (a hypervisor taking the CPU away, another pro
 hogging it), so the load bench reports these beside the frames lost: a lost frame during a
 machine stall is the machine's, one without is the service's.
 
-Run as ``python -m app.stall_probe [threshold_ms]``; it runs until terminated (each line is
+Run as ``python -m app.benchmarks.stall_probe [threshold_ms]``; it runs until terminated (each
+line is
 flushed as it is found, so nothing is lost then).
 """
 

@@ -1,4 +1,4 @@
-"""The REST API. Reads come from the latest snapshot; writes go through ``app.control``."""
+"""The REST API. Reads come from the latest snapshot; writes go through ``app.service.control``."""
 
 from __future__ import annotations
 
@@ -8,9 +8,10 @@ from fastapi import APIRouter, Depends, Request, Response
 from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field
 
-from app import __version__, serialize
-from app.auth import require_token
-from app.control import ControlError, Controller
+from app import __version__
+from app.service.control import ControlError, Controller
+from app.web import serialize
+from app.web.auth import require_token
 
 router = APIRouter()
 

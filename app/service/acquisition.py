@@ -29,10 +29,10 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from app.config import Settings
-from app.hub import Hub
-from app.metrics import Metrics
-from app.snapshot import Mode, SensorHealth, SensorState, Snapshot
-from app.sources import FrameSource, ReplayFinished, SourceFatal
+from app.service.hub import Hub
+from app.service.metrics import Metrics
+from app.service.snapshot import Mode, SensorHealth, SensorState, Snapshot
+from app.service.sources import FrameSource, ReplayFinished, SourceFatal
 from tracking.frames import ZoneFrame
 from tracking.geometry import Rig
 from tracking.result import TrackResult
@@ -245,7 +245,7 @@ class Acquisition:
             runner.executor.shutdown(wait=False, cancel_futures=True)
         self._pipeline_executor.shutdown(wait=False, cancel_futures=True)
 
-    # -- controls (called by app.control only) ------------------------------------------
+    # -- controls (called by app.service.control only) ------------------------------------------
 
     @property
     def paused(self) -> bool:

@@ -17,9 +17,9 @@ from typing import Any
 
 from pydantic import ValidationError
 
-from app.acquisition import Acquisition
 from app.config import Settings, format_validation_error
-from app.state_store import StateStore
+from app.service.acquisition import Acquisition
+from app.service.state_store import StateStore
 from tracking.frames import ZoneFrame
 from tracking.geometry import Rig
 

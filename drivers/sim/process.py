@@ -4,7 +4,7 @@ An emulated chip renders its scene (ray casting, peak picking, noise: about a mi
 per 4x4 frame, two at 8x8) when the host reads a new frame. Inside the service that work
 would run on the sensors' reading threads and hold the GIL that the WebSocket fan-out also
 needs, a cost the real rig never pays: there the chip computes, and the host only waits in
-the kernel for the I2C transfer. ``SceneProcess`` stands in for a :class:`~drivers.sim.Scene`
+the kernel for the I2C transfer. ``SceneProcess`` stands in for a :class:`~drivers.sim.scene.Scene`
 (it has the same ``measure``) and hands the work to a child process holding a copy of the
 scene, so the service process carries what it carries on a Pi.
 
@@ -193,7 +193,7 @@ class SceneProcess:
         to_child_r, to_child_w = os.pipe()
         from_child_r, from_child_w = os.pipe()
         proc = subprocess.Popen(
-            [sys.executable, "-m", "drivers.sim_process", str(to_child_r), str(from_child_w)],
+            [sys.executable, "-m", "drivers.sim.process", str(to_child_r), str(from_child_w)],
             pass_fds=(to_child_r, from_child_w), stdin=subprocess.DEVNULL)
         os.close(to_child_r)
         os.close(from_child_w)

@@ -19,8 +19,8 @@ from typing import Any
 import orjson
 from fastapi import APIRouter, WebSocket, WebSocketDisconnect
 
-from app import serialize
 from app.config import Settings
+from app.web import serialize
 
 log = logging.getLogger(__name__)
 router = APIRouter()

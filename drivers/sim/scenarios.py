@@ -18,7 +18,8 @@ import numpy as np
 
 from drivers.recording import Truth
 from drivers.registers import FREQ_LIMITS_HZ
-from drivers.sim import (
+from drivers.sim.motion import Schedule, Segment, Still, person_crossings, random_walk
+from drivers.sim.scene import (
     LIGHTINGS,
     PERSON_RADIUS_MM,
     PERSON_REFLECTANCE,
@@ -29,7 +30,6 @@ from drivers.sim import (
     TargetOrder,
     frame_interior_mm,
 )
-from drivers.sim_motion import Schedule, Segment, Still, person_crossings, random_walk
 from tracking.frames import ZoneFrame
 from tracking.geometry import grid_size
 
@@ -173,7 +173,7 @@ def make_scenario(name: str, seed: int = 0, resolution: int = 16, ranging_hz: fl
     """Build a named scenario; ValueError naming the allowed values on bad input.
 
     ``imperfect`` gives each sensor random mounting and range errors (see
-    :class:`drivers.sim.SensorError`); the header keeps the nominal rig and ``meta``
+    :class:`drivers.sim.scene.SensorError`); the header keeps the nominal rig and ``meta``
     records the true errors as ground truth (for checking calibration, never for tracking).
     """
     if name not in _BUILDERS:

@@ -24,16 +24,17 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
-from app import __version__, serialize
-from app.acquisition import Acquisition, Backoff
+from app import __version__
 from app.config import Settings
-from app.control import Controller
-from app.hub import Hub
-from app.metrics import Metrics
-from app.snapshot import Mode
-from app.sources import FrameSource
-from app.state_store import StateStore
-from app.ws import ADMISSION_BURST, ADMISSION_RATE_HZ, RateLimit
+from app.service.acquisition import Acquisition, Backoff
+from app.service.control import Controller
+from app.service.hub import Hub
+from app.service.metrics import Metrics
+from app.service.snapshot import Mode
+from app.service.sources import FrameSource
+from app.service.state_store import StateStore
+from app.web import serialize
+from app.web.ws import ADMISSION_BURST, ADMISSION_RATE_HZ, RateLimit
 from tracking.geometry import Rig
 
 log = logging.getLogger(__name__)
@@ -114,7 +115,7 @@ class Service:
 
     async def _start_scene3d(self) -> None:
         try:
-            from app.scene3d import Scene3D
+            from app.scene3d.server import Scene3D
         except ImportError as exc:
             log.warning("3D scene unavailable (%s); serving without it", exc)
             return
@@ -270,8 +271,8 @@ def create_app(settings: Settings, mode: Mode = "sim", *,
                   "set. Coordinates in mm, per contracts.md.")
     app.state.service = service
     _install_error_handlers(app)
-    from app.api import router as api_router
-    from app.ws import router as ws_router
+    from app.web.api import router as api_router
+    from app.web.ws import router as ws_router
 
     app.include_router(api_router)
     app.include_router(ws_router)
@@ -290,7 +291,7 @@ def create_app(settings: Settings, mode: Mode = "sim", *,
 def _default_sources(settings: Settings, mode: Mode,
                      firmware: Any) -> Callable[[], dict[str, FrameSource]]:
     def build() -> dict[str, FrameSource]:
-        from app import sources as src
+        from app.service import sources as src
 
         bundle = firmware
         if bundle is None:

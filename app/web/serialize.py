@@ -13,8 +13,8 @@ import numpy as np
 import orjson
 
 from app import __version__
-from app.snapshot import SensorHealth, Snapshot
-from drivers.sim import BOARD_LENGTH_MM, BRACKET_DEPTH_MM
+from app.service.snapshot import SensorHealth, Snapshot
+from drivers.sim.scene import BOARD_LENGTH_MM, BRACKET_DEPTH_MM
 from tracking.frames import ZoneFrame
 from tracking.geometry import Rig, grid_size, zone_angles_deg
 from tracking.result import ZONE_REASONS, TrackResult

@@ -40,7 +40,7 @@ Scene (contracts.md frame: mm, origin at sensor ``left``'s optical centre, +x to
 * Targets: vertical cylinders standing on the floor, 1500 mm tall so they fill the vertical
   field of view near the frame like the paper's fabric-covered tripod with a 10 cm foam
   cylinder (radius 50 mm, reflectance 0.5 for fabric at 940 nm: assumption). A person is a
-  cylinder of radius 150 mm, reflectance 0.4. Motion comes from :mod:`drivers.sim_motion`.
+  cylinder of radius 150 mm, reflectance 0.4. Motion comes from :mod:`drivers.sim.motion`.
 
 Sensor model
 ------------
@@ -138,13 +138,13 @@ import dataclasses
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Any, Literal, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
-from drivers.sim_motion import Still, Trajectory
-from drivers.sim_raycast import (
+from drivers.sim.motion import Still, Trajectory
+from drivers.sim.raycast import (
     Box,
     Cylinder,
     Hits,
@@ -164,9 +164,6 @@ from tracking.geometry import (
     local_axial_rays,
     subray_angles_deg,
 )
-
-if TYPE_CHECKING:
-    from drivers.scenarios import Scenario
 
 FloatArray = NDArray[np.float64]
 Lighting = Literal["dark", "room", "sunlight"]
@@ -353,7 +350,7 @@ class Scene:
     ) -> Scene:
         """The paper's frame, floor (and room) with an optional static cylinder target.
 
-        ``targets`` replaces the static target with moving ones (see :mod:`drivers.sim_motion`).
+        ``targets`` replaces the static target with moving ones (see :mod:`drivers.sim.motion`).
         """
         rig = Rig.paper(baseline_mm=baseline_mm, target_radius_mm=target_radius_mm,
                         distance_model=distance_model)
@@ -600,12 +597,3 @@ def _render(scene: Scene, geo: _ZoneGeometry, peaks: _Peaks, sensor_id: str, res
         reflectance=np.rint(reflectance * 2.0) / 2.0,
     )
 
-
-def scenario(name: str, seed: int = 0, resolution: int = 16, ranging_hz: float = 15,
-             lighting: Lighting | None = None, target_order: TargetOrder = "strongest",
-             imperfect: bool = False) -> Scenario:
-    """A named, timed scene (see :mod:`drivers.scenarios`); ValueError for bad arguments."""
-    from drivers.scenarios import make_scenario
-
-    return make_scenario(name, seed=seed, resolution=resolution, ranging_hz=ranging_hz,
-                         lighting=lighting, target_order=target_order, imperfect=imperfect)

@@ -26,13 +26,13 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
 from app.config import Settings
-from app.snapshot import Snapshot
+from app.service.snapshot import Snapshot
 from tracking.geometry import Rig
 
 if TYPE_CHECKING:
     import viser
 
-    from app.scene3d_build import SceneNodes, ViewOptions
+    from app.scene3d.build import SceneNodes, ViewOptions
 
 log = logging.getLogger(__name__)
 
@@ -52,7 +52,7 @@ class Scene3DError(RuntimeError):
 
 
 class SceneController(Protocol):
-    """What the 3D panel needs from the service (``app/control.py`` provides it)."""
+    """What the 3D panel needs from the service (``app/service/control.py`` provides it)."""
 
     @property
     def loop(self) -> asyncio.AbstractEventLoop | None:
@@ -199,7 +199,7 @@ class Scene3D:
         except ImportError as exc:
             raise Scene3DError(f"the 3D view needs the viser package ({exc}); install it "
                                "(pip install viser) or run with --no-3d") from None
-        from app.scene3d_build import ViewOptions
+        from app.scene3d.build import ViewOptions
 
         if self.offline_ok:
             check_client_bundled(Path(viser.__file__).resolve().parent)
@@ -267,7 +267,7 @@ class Scene3D:
 
     # ------------------------------------------------------------------ scene
     def _build_scene(self, rig: Rig) -> None:
-        from app.scene3d_build import MM_TO_M, build_nodes, frame_centre_mm
+        from app.scene3d.build import MM_TO_M, build_nodes, frame_centre_mm
 
         server = self.server
         assert self._view is not None
@@ -307,7 +307,7 @@ class Scene3D:
             self._stopping.wait(max(0.0, period_s - (time.monotonic() - started)))
 
     def _render_once(self, snapshot: Snapshot, rig: Rig | None) -> None:
-        from app.scene3d_build import render
+        from app.scene3d.build import render
 
         if rig is not None:
             if rig is self._pending_rig:  # a newer set_rig() keeps its place in the queue
@@ -324,7 +324,7 @@ class Scene3D:
         return self._controller is not None and not self._controller.auth_required
 
     def _build_gui(self) -> None:
-        from app.scene3d_build import ViewOptions
+        from app.scene3d.build import ViewOptions
 
         gui = self.server.gui
         view = self._view or ViewOptions()
@@ -367,7 +367,7 @@ class Scene3D:
                 handle.value = value  # a programmatic event: client is None, ignored below
         lines = []
         if result.valid and result.x_mm is not None and result.y_mm is not None:
-            from app.scene3d_build import target_text
+            from app.scene3d.build import target_text
 
             lines.append(f"**Target** {target_text(snapshot)}")
         else:

@@ -1,0 +1,1 @@
+"""The running service without its web layer: sources, acquisition, hub, state, metrics."""
