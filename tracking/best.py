@@ -51,9 +51,10 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
+from tracking.adjustment import RigAdjustment, convention_factor
 from tracking.background import BackgroundModel
 from tracking.frames import VALID_STATUSES, TargetStatus, ZoneFrame
-from tracking.geometry import Rig, zone_pitch_deg, zone_points_mm
+from tracking.geometry import Rig, local_axial_rays, zone_pitch_deg
 from tracking.model import (
     ARC_COLUMNS,
     ArcModel,
@@ -258,6 +259,32 @@ class _Fit(NamedTuple):
     residual_norm: FloatArray  # (n,) residual / sigma of the used zones at the solution
     outlier: NDArray[np.bool_]  # (n,) zones the biweight gives no weight
     chi2_reduced: float
+    residual_all: FloatArray  # (M,) normalised residuals of all the fit's zones
+    jacobian: FloatArray  # (2, M) their derivatives by x and y (mm^-1)
+    weight: FloatArray  # (M,) biweight at the solution
+
+
+class FitEvidence(NamedTuple):
+    """The last valid fit of :meth:`BestEstimator.estimate_raw`, for :mod:`tracking.rig_learning`:
+    what a learner needs to see how the residuals would move if the rig were different."""
+
+    zones: NDArray[np.intp]
+    """Fused rows of the fit's zones: the ``n`` that saw the target, then empty ones."""
+    n: int
+    residual: FloatArray
+    """(M,) normalised residuals at the solution."""
+    jacobian: FloatArray
+    """(2, M) their derivatives by the axis' x and y (per mm)."""
+    weight: FloatArray
+    """(M,) the biweight at the solution (0: outlier)."""
+    reading_mm: FloatArray
+    """(n,) the target zones' readings as the chip gave them."""
+    sigma_mm: FloatArray
+    """(n,) the sigma the fit divided by."""
+    x_mm: float
+    y_mm: float
+    code: NDArray[np.uint8]
+    """(N,) every zone's reason code (index into :data:`tracking.result.ZONE_REASONS`)."""
 
 
 class _Zones(NamedTuple):
@@ -313,9 +340,12 @@ class BestEstimator:
     """The project's most accurate single-frame estimator (no state between calls
     besides caches of per-pattern constants)."""
 
-    def __init__(self, rig: Rig, config: BestConfig | None = None) -> None:
+    def __init__(self, rig: Rig, config: BestConfig | None = None,
+                 adjustment: RigAdjustment | None = None) -> None:
         self.rig = rig
         self.config = config or BestConfig()
+        self.adjustment = adjustment or RigAdjustment()
+        self.last_fit: FitEvidence | None = None
         cfg = self.config
         z = rig.resolution
         self._z = z
@@ -323,18 +353,43 @@ class BestEstimator:
         n_sensors = len(self._ids)
         self._n = n_sensors * z
         self._sensor_of = np.repeat(np.arange(n_sensors), z)
-        below = np.concatenate([below_horizon(p, z) for p in rig.sensors]) if rig.sensors \
+        adjust = [self.adjustment.of(p.id) for p in rig.sensors]
+        layouts = [a.layout for a in adjust]
+        below = np.concatenate([below_horizon(p, z, lay) for p, lay in
+                                zip(rig.sensors, layouts, strict=True)]) if rig.sensors \
             else np.zeros(0, dtype=bool)
         self._above = ~below
         self._below_key = np.where(below, _K_SUSPECT | _K_BELOW_BIT, 0).astype(np.uint16)
         self._sigma_factor = _key_sigma_factors(cfg.merged_sigma_factor,
                                                 cfg.below_horizon_sigma_factor)
-        # zone_points_mm's rays, kept: point = origin + distance * ray (x and y only).
-        origins, units = [], []
-        for p in rig.sensors:
-            unit = zone_points_mm(p, z, np.ones(z), rig.distance_model) - p.position_mm
+        # Readings of the target zones become a level, upright sensor's: d * scale - excess
+        # (pitch and the material's range excess, tracking.adjustment); sigma * noise.
+        self._adjusted = not self.adjustment.is_identity
+        self._reading_scale = np.concatenate(
+            [a.reading_scale(z, rig.distance_model) for a in adjust]) if adjust else np.zeros(0)
+        self._reading_offset = np.repeat([a.excess_mm for a in adjust], z)
+        self._noise = np.repeat([a.noise_factor for a in adjust], z) * self._reading_scale
+        # The hit point of a reading: origin + distance * ray (x and y only).
+        origins, units, az_all, el_all = [], [], [], []
+        for p, lay in zip(rig.sensors, layouts, strict=True):
+            az, el, _half = lay.angles_deg(z)
+            az_all.append(az)
+            el_all.append(el)
+            local = local_axial_rays(az, el)
+            if rig.distance_model == "radial":
+                local = local / np.linalg.norm(local, axis=-1, keepdims=True)
+            unit = local @ p.rotation().T
             origins.append(np.broadcast_to(p.position_mm[:2], (z, 2)))
             units.append(unit[:, :2])
+        self.zone_angles_rad = (np.radians(np.concatenate(az_all)),
+                                np.radians(np.concatenate(el_all))) if az_all \
+            else (np.zeros(0), np.zeros(0))
+        """Per fused row, the zone's azimuth and elevation in its sensor's frame (radians)."""
+        self.zone_convention = np.concatenate(
+            [convention_factor(z, lay, rig.distance_model) for lay in layouts]) \
+            if layouts else np.zeros(0)
+        """Per fused row, what a reading in the other distance convention is multiplied by
+        to become one in the rig's (tracking.adjustment.convention_factor)."""
         self._origin = np.concatenate(origins) if origins else np.zeros((0, 2))
         self._unit = np.concatenate(units) if units else np.zeros((0, 2))
         # Per sensor, the sums of distance times ray over its zones in one product:
@@ -351,7 +406,7 @@ class BestEstimator:
         reach = (radius + 80.0) / radius  # empty zones within R + 80 mm of the start count
         self._reach = reach
         if level and cfg.floor_z_mm is None and not cfg.sampled and rig.sensors:
-            arc = ArcModel.build(rig.sensors, z, radius)
+            arc = ArcModel.build(rig.sensors, z, radius, layouts)
             scale = arc.stretch * (arc.cos_centre if rig.distance_model == "axial" else 1.0)
             # Homogeneous form: [x, y, 1] @ rows[:, i] gives a candidate's projections on
             # zone i's vectors (vectors . c - offsets), (3, N, 6).
@@ -367,7 +422,8 @@ class BestEstimator:
             h = cfg.jacobian_step_mm
         else:
             self._sampled = ZoneModel.concat(
-                [ZoneModel.build(p, z, cfg.per_axis, cfg.floor_z_mm) for p in rig.sensors])
+                [ZoneModel.build(p, z, cfg.per_axis, cfg.floor_z_mm, lay)
+                 for p, lay in zip(rig.sensors, layouts, strict=True)])
             h = max(cfg.jacobian_step_mm, 3.0)
         self._h = h
         # [r0; r1; r2] (residuals at the point and the two forward differences) ->
@@ -592,7 +648,7 @@ class BestEstimator:
             cov = (h11 * f, -h01 * f, h00 * f)
         else:
             cov = (math.inf, math.inf, math.inf)
-        return _Fit(x, y, cov, rn, np.abs(rn) >= cfg.tukey_c, chi2)
+        return _Fit(x, y, cov, rn, np.abs(rn) >= cfg.tukey_c, chi2, res, basis[1:], w)
 
     def _polish(self, zs: _Zones, obs: FloatArray, inv_sigma: FloatArray,
                 free: FloatArray, x: float, y: float
@@ -626,8 +682,10 @@ class BestEstimator:
     def estimate_raw(self, frames: Mapping[str, ZoneFrame | None],
                      background: BackgroundModel | None = None,
                      hint_xy_mm: tuple[float, float] | None = None) -> RawEstimate:
-        """:meth:`estimate` without building the :class:`TrackResult`."""
+        """:meth:`estimate` without building the :class:`TrackResult`; a valid fit's
+        :class:`FitEvidence` is left in ``last_fit`` (None otherwise)."""
         cfg = self.config
+        self.last_fit = None
         z = self._z
         n_sensors = len(self._ids)
         dists: list[FloatArray] = []
@@ -705,8 +763,11 @@ class BestEstimator:
             return RawEstimate(False, None, None, None, None, bool(missing), 0.0,
                                ("no_target", *base_flags), self._explain_cached(sel, None))
 
-        obs = dist[idx]
+        reading = obs = dist[idx]
         sigma_used = np.maximum(sigma[idx], cfg.min_sigma_mm) * sel.sigma_factor
+        if self._adjusted:
+            obs = obs * self._reading_scale[idx] - self._reading_offset[idx]
+            sigma_used = sigma_used * self._noise[idx]
         # Per sensor: the centroid of its used zones' surface points (origin + d * ray).
         sums = (obs @ sel.rays).tolist()
         seen, counts = sel.seen, sel.counts
@@ -768,6 +829,8 @@ class BestEstimator:
         sigma_mm = math.sqrt(max(top, 0.0)) if math.isfinite(top) else math.inf
         cov = np.array([[c00, c01], [c01, c11]])
         cov.setflags(write=False)
+        self.last_fit = FitEvidence(zs.zones, idx.size, fit.residual_all, fit.jacobian,
+                                    fit.weight, reading, sigma_used, x, y, code)
         return RawEstimate(True, x, y, sigma_mm, cov, single or amb_flag or bool(missing),
                            min(max(quality, 0.0), 1.0), flags,
                            self._explain_cached(sel, resid) if not n_out

@@ -33,7 +33,9 @@ sensors, a known floor, and calibration.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 from numpy.typing import NDArray
@@ -47,6 +49,7 @@ from tracking.geometry import (
     zone_angles_deg,
     zone_pitch_deg,
 )
+from tracking.layout import UPRIGHT, ZoneLayout
 
 FloatArray = NDArray[np.float64]
 
@@ -90,10 +93,15 @@ class ZoneModel:
     @classmethod
     def build(cls, pose: SensorPose, resolution: int,
               per_axis: int | None = None,
-              floor_z_mm: float | None = None) -> ZoneModel:
-        """All zones of one sensor; ``floor_z_mm`` (world z of the floor) blocks rays below."""
+              floor_z_mm: float | None = None,
+              layout: ZoneLayout = UPRIGHT) -> ZoneModel:
+        """All zones of one sensor; ``floor_z_mm`` (world z of the floor) blocks rays below;
+        ``layout`` says which way the chip's grid runs (:mod:`tracking.layout`)."""
         p = per_axis or default_subrays_per_axis(resolution)
         az, el = subray_angles_deg(resolution, p)  # (Z, S), S = p * p, azimuth fastest
+        if not layout.is_identity:
+            perm = layout.permutation(resolution)
+            az, el = az[perm] * layout.fov_scale, el[perm] * layout.fov_scale
         local = local_axial_rays(az, el)
         local /= np.linalg.norm(local, axis=-1, keepdims=True)
         dirs = local @ pose.rotation().T
@@ -190,13 +198,14 @@ def zone_returns(model: ZoneModel, centres_xy_mm: FloatArray, radius_mm: float,
             depth)
 
 
-def below_horizon(pose: SensorPose, resolution: int) -> NDArray[np.bool_]:
+def below_horizon(pose: SensorPose, resolution: int,
+                  layout: ZoneLayout = UPRIGHT) -> NDArray[np.bool_]:
     """Zones whose whole cone points below horizontal (their upper edge does), shape (Z,).
 
     There the floor's returns join the target's pulse and bias the distance.
     """
-    az, el = zone_angles_deg(resolution)
-    top = local_axial_rays(az, el + zone_pitch_deg(resolution) / 2.0) @ pose.rotation().T
+    az, el, half = layout.angles_deg(resolution)
+    top = local_axial_rays(az, el + half) @ pose.rotation().T
     return np.asarray(top[:, 2] < 1e-9)  # an upper edge exactly level counts as below
 
 
@@ -233,35 +242,30 @@ class ArcModel:
 
     @classmethod
     def build(cls, poses: tuple[SensorPose, ...] | list[SensorPose], resolution: int,
-              radius_mm: float) -> ArcModel:
-        """The constants of every zone of ``poses`` (level sensors only: ValueError else)."""
+              radius_mm: float, layouts: Sequence[ZoneLayout] | None = None) -> ArcModel:
+        """The constants of every zone of ``poses`` (level sensors only: ValueError else);
+        ``layouts`` (one per pose, default upright) say which way each grid runs."""
         grid_size(resolution)
         tilted = [p.id for p in poses if p.pitch_deg != 0.0 or p.roll_deg != 0.0]
         if tilted:
             raise ValueError(f"the continuous model needs level sensors; {tilted} are "
                              "pitched or rolled (use ZoneModel)")
-        az_c, el_c = zone_angles_deg(resolution)
-        half_pitch = zone_pitch_deg(resolution) / 2.0
-        # Fine midpoint grids over one zone (relative offsets), for the elevation integrals
-        # and the axial factor.
-        fine = (np.arange(64) + 0.5) / 64.0 * 2.0 - 1.0
-        el_fine = np.radians(el_c[:, None] + fine[None, :] * half_pitch)  # (Z, F)
-        t2 = np.tan(el_fine) ** 2
-        c2_fit = np.linspace(0.70, 1.0, 7)
-        # n^2 = 1 / (1 + tan^2(el) cos^2(az)) for the ray (1, tan az, tan el).
-        n2 = 1.0 / (1.0 + t2[:, :, None] * c2_fit[None, None, :])  # (Z, F, C)
-        a3 = (n2**1.5).mean(axis=1)
-        a2 = n2.mean(axis=1)
-        elev = np.zeros((resolution, 4))
-        for k in range(resolution):
-            elev[k, 1], elev[k, 0] = np.polyfit(c2_fit, a3[k], 1)
-            elev[k, 3], elev[k, 2] = np.polyfit(c2_fit, a2[k], 1)
-        az_f = np.radians(az_c[:, None, None] + fine[None, :, None] * half_pitch)
-        el_f = np.radians(el_c[:, None, None] + fine[None, None, :] * half_pitch)
-        cos_g = 1.0 / np.sqrt(1.0 + np.tan(az_f) ** 2 + np.tan(el_f) ** 2)
-        cos_centre = np.sum(cos_g**3, axis=(1, 2)) / np.sum(cos_g**2, axis=(1, 2))
-        vec_parts, off_parts = [], []
-        for pose in poses:
+        layouts = list(layouts) if layouts is not None else [UPRIGHT] * len(poses)
+        if len(layouts) != len(poses):
+            raise ValueError(f"{len(layouts)} layouts for {len(poses)} sensors")
+        vec_parts, off_parts, elev_parts, cos_parts, stretch_parts, slope_parts = \
+            [], [], [], [], [], []
+        for pose, layout in zip(poses, layouts, strict=True):
+            az_u, _el_u = zone_angles_deg(resolution)
+            perm = layout.permutation(resolution)
+            az_c = az_u[perm] * layout.fov_scale
+            half_pitch = zone_pitch_deg(resolution) / 2.0 * layout.fov_scale
+            elev, cos_centre, stretch, slope = arc_zone_constants(resolution,
+                                                                   layout.fov_scale)
+            elev_parts.append(elev[perm])
+            cos_parts.append(cos_centre[perm])
+            stretch_parts.append(stretch[perm])
+            slope_parts.append(slope[perm])
             yaw = math.radians(pose.yaw_deg)
             lo = yaw + np.radians(az_c - half_pitch)
             hi = yaw + np.radians(az_c + half_pitch)
@@ -277,19 +281,54 @@ class ArcModel:
             ], axis=-1)  # (Z, 2, 6)
             vec_parts.append(v)
             off_parts.append(np.einsum("j,zjc->zc", pose.position_mm[:2], v))
-        n = len(poses)
-        # A sub-ray's range is t_h / n: the zone's mean range carries the factor
-        # A2 / A3 (mean n^2 over mean n^3), taken at the zone's centre azimuth.
-        # 1/n = sqrt(1 + tan^2(el) cos^2(az)): fit A2/A3 = s0 (1 + s1 cos^2(az)) per zone.
-        ratio = a2 / a3  # (Z, C) at c2_fit
-        stretch = np.zeros(resolution)
-        slope = np.zeros(resolution)
-        for k in range(resolution):
-            b1, b0 = np.polyfit(c2_fit, ratio[k], 1)
-            stretch[k], slope[k] = b0, b1 / b0
+        if not poses:
+            empty = np.zeros((0,))
+            return cls(np.zeros((0, 2, 6)), np.zeros((0, 6)), np.zeros((0, 4)), empty,
+                       empty, empty)
         return cls(np.concatenate(vec_parts), np.concatenate(off_parts),
-                   np.tile(elev, (n, 1)), np.tile(cos_centre, n), np.tile(stretch, n),
-                   np.tile(slope, n))
+                   np.concatenate(elev_parts), np.concatenate(cos_parts),
+                   np.concatenate(stretch_parts), np.concatenate(slope_parts))
+
+
+@lru_cache(maxsize=32)
+def arc_zone_constants(resolution: int, fov_scale: float = 1.0
+                        ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+    """Pose-independent constants of :class:`ArcModel` per upright zone (cached: they
+    cost a few milliseconds and the rig learner rebuilds models as it learns):
+    ``elevation`` (Z, 4), ``cos_centre``, ``stretch`` and ``slope`` (Z,)."""
+    az_c, el_c = zone_angles_deg(resolution)
+    az_c, el_c = az_c * fov_scale, el_c * fov_scale
+    half_pitch = zone_pitch_deg(resolution) / 2.0 * fov_scale
+    # Fine midpoint grids over one zone (relative offsets), for the elevation integrals
+    # and the axial factor.
+    fine = (np.arange(64) + 0.5) / 64.0 * 2.0 - 1.0
+    el_fine = np.radians(el_c[:, None] + fine[None, :] * half_pitch)  # (Z, F)
+    t2 = np.tan(el_fine) ** 2
+    c2_fit = np.linspace(0.70, 1.0, 7)
+    # n^2 = 1 / (1 + tan^2(el) cos^2(az)) for the ray (1, tan az, tan el).
+    n2 = 1.0 / (1.0 + t2[:, :, None] * c2_fit[None, None, :])  # (Z, F, C)
+    a3 = (n2**1.5).mean(axis=1)
+    a2 = n2.mean(axis=1)
+    elev = np.zeros((resolution, 4))
+    for k in range(resolution):
+        elev[k, 1], elev[k, 0] = np.polyfit(c2_fit, a3[k], 1)
+        elev[k, 3], elev[k, 2] = np.polyfit(c2_fit, a2[k], 1)
+    az_f = np.radians(az_c[:, None, None] + fine[None, :, None] * half_pitch)
+    el_f = np.radians(el_c[:, None, None] + fine[None, None, :] * half_pitch)
+    cos_g = 1.0 / np.sqrt(1.0 + np.tan(az_f) ** 2 + np.tan(el_f) ** 2)
+    cos_centre = np.sum(cos_g**3, axis=(1, 2)) / np.sum(cos_g**2, axis=(1, 2))
+    # A sub-ray's range is t_h / n: the zone's mean range carries the factor
+    # A2 / A3 (mean n^2 over mean n^3), taken at the zone's centre azimuth.
+    # 1/n = sqrt(1 + tan^2(el) cos^2(az)): fit A2/A3 = s0 (1 + s1 cos^2(az)) per zone.
+    ratio = a2 / a3  # (Z, C) at c2_fit
+    stretch = np.zeros(resolution)
+    slope = np.zeros(resolution)
+    for k in range(resolution):
+        b1, b0 = np.polyfit(c2_fit, ratio[k], 1)
+        stretch[k], slope[k] = b0, b1 / b0
+    for arr in (elev, cos_centre, stretch, slope):
+        arr.setflags(write=False)
+    return elev, cos_centre, stretch, slope
 
 
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(ARC_NODES)

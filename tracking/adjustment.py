@@ -1,0 +1,95 @@
+"""What ``best`` corrects per sensor beyond the pose in its rig.
+
+The rig (:class:`tracking.geometry.Rig`) says where each sensor is and where it points. A real
+sensor also differs in ways a pose cannot say, and :mod:`tracking.rig_learning` (from the
+scene) or ``tof-tracker calibrate`` (from known spots) find them:
+
+* ``layout``: which way the chip's zone grid runs (upside down, mirrored; field-of-view
+  scale), see :mod:`tracking.layout`;
+* ``excess_mm``: how far beyond the target's near surface its readings lie. A foam or
+  fabric target lets the light in before it scatters back, so the chip reads it farther
+  than its surface (the paper's Table 2 implies 25-65 mm on its 10 cm foam cylinder); the
+  target's *effective* radius is its radius minus this;
+* ``pitch_deg``: the sensor's real pitch. On a vertical surface an axial (or radial) reading
+  of a zone at elevation ``el`` is ``cos(el) / cos(el + pitch)`` times what a level sensor
+  reads, so the estimator multiplies the readings by the inverse and keeps its level
+  (continuous) model;
+* ``convention_mix``: how far the readings are from the rig's distance convention toward
+  the other one (0: the rig's, 1: the other: a radial chip on an axial rig). The
+  estimator multiplies a reading by ``1 + mix (q - 1)``, ``q`` the zone's
+  :func:`convention_factor`;
+* ``noise_factor``: the readings' real scatter over the chip's reported sigma.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tracking.geometry import DistanceModel
+from tracking.layout import UPRIGHT, ZoneLayout
+from tracking.model import arc_zone_constants
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class SensorAdjustment:
+    """Corrections of one sensor (identity by default)."""
+
+    layout: ZoneLayout = UPRIGHT
+    excess_mm: float = 0.0
+    pitch_deg: float = 0.0
+    convention_mix: float = 0.0
+    noise_factor: float = 1.0
+
+    @property
+    def is_identity(self) -> bool:
+        return (self.layout.is_identity and self.excess_mm == 0.0 and self.pitch_deg == 0.0
+                and self.convention_mix == 0.0 and self.noise_factor == 1.0)
+
+    def reading_scale(self, resolution: int, distance_model: DistanceModel = "axial"
+                      ) -> FloatArray:
+        """Per chip zone, the factor that turns a reading into a level sensor's in the
+        rig's distance convention, shape (Z,)."""
+        scale = np.ones(resolution)
+        if self.pitch_deg != 0.0:
+            _az, el, _half = self.layout.angles_deg(resolution)
+            p = math.radians(self.pitch_deg)
+            scale = math.cos(p) - np.tan(np.radians(el)) * math.sin(p)
+        if self.convention_mix != 0.0:
+            q = convention_factor(resolution, self.layout, distance_model)
+            scale = scale * (1.0 + self.convention_mix * (q - 1.0))
+        return np.asarray(scale)
+
+
+def convention_factor(resolution: int, layout: ZoneLayout = UPRIGHT,
+                      distance_model: DistanceModel = "axial") -> FloatArray:
+    """Per chip zone, what turns a reading of the *other* distance convention into one of
+    ``distance_model``: the zone's radial-to-axial factor (``int cos^3 / int cos^2`` over
+    the zone, :func:`tracking.model.arc_zone_constants`) on an axial rig, its inverse on a
+    radial one; shape (Z,)."""
+    cos_centre = arc_zone_constants(resolution, layout.fov_scale)[1][layout.permutation(
+        resolution)]
+    return np.asarray(cos_centre if distance_model == "axial" else 1.0 / cos_centre)
+
+
+@dataclass(frozen=True)
+class RigAdjustment:
+    """Per-sensor corrections by sensor id (missing ids: identity)."""
+
+    sensors: Mapping[str, SensorAdjustment] = field(default_factory=dict)
+
+    def of(self, sensor_id: str) -> SensorAdjustment:
+        return self.sensors.get(sensor_id, IDENTITY)
+
+    @property
+    def is_identity(self) -> bool:
+        return all(a.is_identity for a in self.sensors.values())
+
+
+IDENTITY = SensorAdjustment()
