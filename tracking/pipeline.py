@@ -18,6 +18,7 @@ from tracking.calibration import Calibration
 from tracking.frames import ZoneFrame
 from tracking.geometry import Rig
 from tracking.result import TrackResult
+from tracking.rig_learning import LearnedRig, LearnerConfig, RigLearner
 from tracking.tracker import Tracker, TrackerConfig
 
 ESTIMATORS = ("paper", "best")
@@ -30,13 +31,19 @@ class Pipeline:
                  background: BackgroundModel | None = None, *,
                  best_config: BestConfig | None = None,
                  tracker_config: TrackerConfig | None = None,
-                 learn_online: bool = True) -> None:
+                 learn_online: bool = True, learn_rig: bool = True,
+                 learner_config: LearnerConfig | None = None) -> None:
         self.calibration = calibration
         self.rig = calibration.apply(rig) if calibration is not None else rig
         self.background = background if background is not None else BackgroundModel()
         # A captured (or stored) model stays as it is; an empty one learns online.
         self.learn_online = learn_online and not self.background.sensors
+        self._best_config = best_config
         self._best = BestEstimator(self.rig, best_config)
+        # The rig learner checks the rig against the scene; with a calibration the fitted
+        # values stand and only the discrete checks (orientation, convention) run.
+        self.learner = RigLearner(self.rig, learner_config or LearnerConfig(),
+                                  learn_continuous=calibration is None) if learn_rig else None
         self.tracker = Tracker(tracker_config)
         self.estimator = ""
         self.set_estimator(estimator)
@@ -47,6 +54,11 @@ class Pipeline:
             raise ValueError(f"unknown estimator {name!r}; choose one of {', '.join(ESTIMATORS)}")
         self.estimator = name
         self.tracker.reset()
+
+    @property
+    def learned_rig(self) -> LearnedRig | None:
+        """What the rig learner has found (None when it is off)."""
+        return None if self.learner is None else self.learner.learned
 
     def reset(self) -> None:
         """Forget the track (the background model is kept)."""
@@ -79,6 +91,10 @@ class Pipeline:
             px, py, vx, vy = state.x.tolist()
             hint = (px + vx * dt, py + vy * dt)
         raw = self._best.estimate_raw(frames, self.background, hint)
+        if self.learner is not None and self.learner.observe(self._best, frames,
+                                                             self.background, t_s):
+            rig, adjustment = self.learner.learned.apply(self.rig)
+            self._best = BestEstimator(rig, self._best_config, adjustment)
         z = None if not raw.valid or raw.x_mm is None or raw.y_mm is None \
             else (raw.x_mm, raw.y_mm)
         out = self.tracker.step(t_s, z, raw.covariance_mm2, raw.sigma_mm)

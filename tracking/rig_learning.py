@@ -1,0 +1,681 @@
+"""Learning the rig from the scene: what the header does not say, found without known spots.
+
+``best`` gets the rig the configuration (or a recording's header) states, and nothing else.
+A real rig differs from it: a sensor is mounted upside down or its image is mirrored, it
+looks a degree or two off its nominal yaw, it is pitched, its field of view is not quite
+60 deg, it reports distances along the ray instead of the axis, and the target's fabric or
+foam lets the light in so that the chip reads it beyond its surface. :class:`RigLearner`
+finds these from the frames alone, while the pipeline tracks, and says what it found in
+words (:meth:`LearnedRig.messages`).
+
+Discrete questions, each decided when one answer fits several times
+(:attr:`LearnerConfig.ratio`) better than the others:
+
+* **Rows** (which way is up): from the learned background. The floor is a large surface
+  below the sensors; the zones that look down at it return it, while the zones that look
+  up see nothing within range (a ceiling is 1.5-2 m farther). Floor returns in the top
+  rows and none in the bottom ones mean the rows run upside down.
+* **Columns** (mirrored or not): from the target, seen by both sensors. Each sensor alone
+  gives the target's range and bearing (a single-sensor fit); a grid whose columns run the
+  other way puts it at the mirror image about the sensor's optical axis. Of the four
+  readings (each sensor as it is or mirrored) the true one is where the two sensors agree.
+  A target on a sensor's axis says nothing about it; a target 10 deg off it separates the
+  two answers by a sixth of its range.
+* **Roll by 45 or 90 deg**: the target (a vertical cylinder) shows as a vertical band of
+  zones in an upright sensor; the principal axis of the band's zones gives the roll.
+* **Distance convention**: axial and radial readings differ by up to 12 % at the edge of
+  the field of view; the continuous parameter ``convention_mix`` below measures where the
+  data lie between the two, and the two ends are compared by their residuals.
+
+Continuous parameters, per sensor: the target's range excess (the effective radius is the
+radius minus it), yaw offset, pitch, field-of-view scale; shared: the convention mix; the
+readings' noise over their reported sigma. They are fitted by Gauss-Newton over many frames
+with the target's positions unknown (variable projection): for each frame the estimator's
+own fit gives the residuals and their Jacobian by the axis position; the derivatives by the
+rig parameters follow from that Jacobian (a yaw turns the target about the sensor, a range
+excess shifts every target zone's reading), the position is eliminated (Schur complement),
+and the information of frames at different spots adds up to determine the rig. Every
+:attr:`LearnerConfig.batch_frames` frames one damped step is taken from the accumulated
+information (an iterated, forgetting least squares); a Gaussian prior around the header's
+values (:attr:`LearnerConfig.prior_sigma`) keeps what the frames cannot tell where the
+header put it. The cost is a few small matrix products per learning frame (one frame every
+:attr:`LearnerConfig.min_interval_s`), plus two single-sensor fits per frame while the
+column question is open.
+
+Nothing here reads a truth line: a learner sees frames, the estimator's fits and the
+background model, exactly what runs on a real Pi.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field, replace
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from tracking.adjustment import RigAdjustment, SensorAdjustment
+from tracking.background import BackgroundModel
+from tracking.best import OUTLIER, USED, BestEstimator, FitEvidence
+from tracking.frames import ZoneFrame
+from tracking.geometry import FOV_DEG, Rig, grid_size
+from tracking.layout import ADVICE, UPRIGHT, ZoneLayout
+
+FloatArray = NDArray[np.float64]
+
+_DEG = math.pi / 180.0
+PER_SENSOR = ("excess_mm", "yaw_deg", "pitch_deg")
+"""The continuous parameters of each sensor, in the order of the parameter vector; the
+vector ends with the shared ``convention_mix``."""
+_EXCESS, _YAW, _PITCH = range(3)
+_K = len(PER_SENSOR)
+
+
+@dataclass(frozen=True)
+class LearnerConfig:
+    """Knobs of :class:`RigLearner` (defaults suit the paper's rig at 15 Hz)."""
+
+    min_interval_s: float = 0.15
+    """A frame pair is used for learning at most this often (frames closer in time carry
+    nearly the same information and cost time)."""
+    batch_frames: int = 8
+    """Frames per Gauss-Newton step of the continuous parameters."""
+    forget: float = 0.9
+    """Share of the accumulated information kept at each step (the rest returns to the
+    prior): the target's spots change, old linearisations age."""
+    frame_weight: float = 0.2
+    """Weight of one frame's information: frames at one spot share their model errors
+    (the residual patterns repeat frame after frame), so five of them count as one."""
+    prior_excess_mm: float = 80.0
+    """Prior standard deviation of the range excess the sensors share (the target's
+    material: the same for both)."""
+    prior_excess_difference_mm: float = 15.0
+    """... and of how much it differs between the sensors (chip to chip). One target seen
+    by two sensors determines the shared part to a few millimetres, but a difference
+    between the sensors trades against their yaws (each sensor's bearing is only known to
+    about a degree from 7.5-15 deg zones), so this prior keeps it small unless the data
+    insist; ``tof-tracker calibrate`` measures it at known spots."""
+    prior_sigma: tuple[float, float, float] = (2.0, 3.0, 1.0)
+    """Prior standard deviations of yaw (deg), pitch (deg) and the convention mix around
+    the header's values (as stated, 0, 0): a hand-built rig's brackets hold the yaw to
+    a degree or two."""
+    max_step: tuple[float, float, float, float] = (40.0, 1.5, 1.5, 0.5)
+    """Largest change of excess (mm), yaw, pitch (deg) and mix per step."""
+    bounds: tuple[tuple[float, float], ...] = ((-150.0, 150.0), (-15.0, 15.0),
+                                               (-12.0, 12.0), (-0.5, 1.5))
+    """Limits of excess (mm), yaw (deg), pitch (deg) and the mix."""
+    min_zones: int = 3
+    """Zones of each sensor the fit must keep for the frame to teach anything."""
+    ratio: float = 4.0
+    """A discrete answer is taken when it fits this many times better than the others."""
+    mirror_min_frames: int = 4
+    """Informative frames (the target off the sensor's axis, so that its mirror image lies
+    at least ``mirror_min_separation_mm`` away) before the column test decides."""
+    mirror_min_separation_mm: float = 80.0
+    mirror_interval_s: float = 0.4
+    """The column test takes a frame at most this often (two single-sensor fits each)."""
+    mirror_max_frames: int = 30
+    """A sensor's column test gives up (keeping the header's columns) after this many
+    informative frames without a clear answer."""
+    silhouette_min_frames: int = 8
+    floor_quarter: float = 0.25
+    """Share of the rows at the top and at the bottom compared by the floor test."""
+
+
+@dataclass(frozen=True)
+class LearnedSensor:
+    """What the learner believes about one sensor (offsets from the header's pose)."""
+
+    layout: ZoneLayout = UPRIGHT
+    roll_deg: float = 0.0
+    excess_mm: float = 0.0
+    yaw_offset_deg: float = 0.0
+    pitch_deg: float = 0.0
+    noise_factor: float = 1.0
+    sigma: tuple[float, float, float] = (math.inf,) * 3
+    """Standard deviations of excess, yaw and pitch (inf: not learned)."""
+
+
+@dataclass(frozen=True)
+class LearnedRig:
+    """The learner's current view of the rig, and how it applies to the header's."""
+
+    sensors: Mapping[str, LearnedSensor]
+    convention_mix: float = 0.0
+    convention_sigma: float = math.inf
+    frames: int = 0
+    steps: int = 0
+    findings: tuple[str, ...] = ()
+    """Discrete findings in words (orientation, roll, distance convention)."""
+
+    def apply(self, rig: Rig) -> tuple[Rig, RigAdjustment]:
+        """The rig with learned poses (yaw, roll) and the corrections beyond a pose."""
+        poses = []
+        adjust = {}
+        for pose in rig.sensors:
+            s = self.sensors.get(pose.id, LearnedSensor())
+            poses.append(replace(pose, yaw_deg=pose.yaw_deg + s.yaw_offset_deg,
+                                 roll_deg=pose.roll_deg + s.roll_deg))
+            adjust[pose.id] = SensorAdjustment(s.layout, s.excess_mm, s.pitch_deg,
+                                               self.convention_mix, s.noise_factor)
+        return replace(rig, sensors=tuple(poses)), RigAdjustment(adjust)
+
+    def messages(self, rig: Rig) -> list[str]:
+        """What was found, in words a user can act on (empty: the header looks right)."""
+        out = list(self.findings)
+        other = "radial" if rig.distance_model == "axial" else "axial"
+        for sid, s in self.sensors.items():
+            pose = rig.sensor(sid) if sid in {p.id for p in rig.sensors} else None
+            if pose is None:
+                continue
+            sig_e, sig_yaw, sig_pitch = s.sigma
+            if abs(s.yaw_offset_deg) > max(0.5, 3 * sig_yaw):
+                out.append(f"sensor {sid} looks {s.yaw_offset_deg:+.1f} deg off its yaw "
+                           f"(+-{sig_yaw:.1f}): set yaw_deg = "
+                           f"{pose.yaw_deg + s.yaw_offset_deg:.1f}")
+            if abs(s.pitch_deg) > max(1.0, 3 * sig_pitch):
+                out.append(f"sensor {sid} looks pitched {s.pitch_deg:+.1f} deg "
+                           f"(+-{sig_pitch:.1f}): set pitch_deg = "
+                           f"{pose.pitch_deg + s.pitch_deg:.1f}")
+            if abs(s.excess_mm) > max(5.0, 3 * sig_e):
+                out.append(f"sensor {sid} reads the target {s.excess_mm:+.0f} mm beyond its "
+                           f"near surface (+-{sig_e:.0f}): effective radius "
+                           f"{rig.target_radius_mm - s.excess_mm:.0f} mm instead of "
+                           f"{rig.target_radius_mm:.0f}")
+            if s.noise_factor > 1.3:
+                out.append(f"sensor {sid}'s readings scatter {s.noise_factor:.1f}x more "
+                           "than the sigma it reports")
+        if abs(self.convention_mix) > max(0.3, 3 * self.convention_sigma) \
+                and not any("distance" in f for f in self.findings):
+            out.append(f"distance readings lie {self.convention_mix:.0%} of the way from "
+                       f"{rig.distance_model} to {other}")
+        return out
+
+    def to_dict(self, rig: Rig) -> dict[str, Any]:
+        """Plain data for ``/api/health`` and ``evaluate --json``."""
+        def num(v: float, nd: int = 2) -> float | None:
+            return round(float(v), nd) if math.isfinite(v) else None
+
+        sensors = {}
+        for sid, s in self.sensors.items():
+            sensors[sid] = {
+                "orientation": s.layout.orientation, "roll_deg": num(s.roll_deg, 1),
+                "yaw_offset_deg": num(s.yaw_offset_deg), "pitch_deg": num(s.pitch_deg),
+                "fov_deg": num(FOV_DEG * s.layout.fov_scale),
+                "excess_mm": num(s.excess_mm, 1),
+                "effective_radius_mm": num(rig.target_radius_mm - s.excess_mm, 1),
+                "noise_factor": num(s.noise_factor),
+                "sigma": {k: num(v, 3) for k, v in zip(PER_SENSOR, s.sigma, strict=True)},
+            }
+        return {"frames": self.frames, "steps": self.steps,
+                "convention_mix": num(self.convention_mix, 3),
+                "distance_model": self.distance_model(rig),
+                "sensors": sensors, "messages": self.messages(rig)}
+
+    def distance_model(self, rig: Rig) -> str:
+        """The convention the readings follow (the rig's until the data say otherwise)."""
+        if self.convention_mix > 0.5:
+            return "radial" if rig.distance_model == "axial" else "axial"
+        return rig.distance_model
+
+
+class _Ring:
+    """The last ``size`` values of a stream (for a running median)."""
+
+    def __init__(self, size: int) -> None:
+        self._buf = np.zeros(size)
+        self._next = 0
+        self.count = 0
+
+    def add(self, values: FloatArray) -> None:
+        size = self._buf.shape[0]
+        values = values[-size:]
+        idx = (self._next + np.arange(values.shape[0])) % size
+        self._buf[idx] = values
+        self._next = int((self._next + values.shape[0]) % size)
+        self.count = min(self.count + values.shape[0], size)
+
+    def median(self) -> float:
+        return float(np.median(self._buf[:self.count]))
+
+
+class _ColumnSample:
+    """Both sensors' single-sensor positions for one frame, and their mirror images."""
+
+    __slots__ = ("mirrored", "plain")
+
+    def __init__(self, plain: list[FloatArray], mirrored: list[FloatArray]) -> None:
+        self.plain = plain
+        self.mirrored = mirrored
+
+
+@dataclass
+class _Silhouette:
+    frames: int = 0
+    srr: float = 0.0
+    scc: float = 0.0
+    src: float = 0.0
+
+
+@dataclass
+class RigLearner:
+    """Online learning of the rig from the frames the pipeline tracks (see module doc)."""
+
+    rig: Rig
+    config: LearnerConfig = field(default_factory=LearnerConfig)
+    learn_continuous: bool = True
+    """False when a calibration fixed the rig: only the discrete checks run."""
+
+    def __post_init__(self) -> None:
+        cfg = self.config
+        self._ids = tuple(p.id for p in self.rig.sensors)
+        s = len(self._ids)
+        self._p = _K * s + 1
+        prior = np.zeros((self._p, self._p))
+        for j in range(s):
+            prior[_K * j + _YAW, _K * j + _YAW] = cfg.prior_sigma[0] ** 2
+            prior[_K * j + _PITCH, _K * j + _PITCH] = cfg.prior_sigma[1] ** 2
+            for i in range(s):  # shared plus per-sensor part of the excess
+                prior[_K * j, _K * i] = cfg.prior_excess_mm**2 + (
+                    cfg.prior_excess_difference_mm**2 / 2.0 if i == j else 0.0)
+        prior[-1, -1] = cfg.prior_sigma[2] ** 2
+        self._prior_info = np.linalg.inv(prior)
+        self._theta = np.zeros(self._p)
+        self._info = self._prior_info.copy()
+        self._hb = np.zeros((self._p, self._p))
+        self._gb = np.zeros(self._p)
+        self._batch = 0
+        self._frames = 0
+        self._steps = 0
+        self._last_t = -math.inf
+        self._rows_reversed = [False] * s
+        self._cols_reversed = [False] * s
+        self._roll = [0.0] * s
+        self._cols_done = [False] * s
+        self._col_samples: list[_ColumnSample] = []
+        self._col_informative = [0] * s
+        self._col_last_t = -math.inf
+        self._rows_checked = [False] * s
+        self._sil = [_Silhouette() for _ in range(s)]
+        self._sil_done = [False] * s
+        self._noise = [1.0] * s
+        self._noise_samples = [_Ring(512) for _ in range(s)]
+        self._origins = np.array([[p.x_mm, p.y_mm] for p in self.rig.sensors])
+        self._pitch_rad = np.zeros(s)
+        self._caps = np.array([*(cfg.max_step[:_K] * s), cfg.max_step[_K]])
+        self._lo = np.array([*(tuple(b[0] for b in cfg.bounds[:_K]) * s), cfg.bounds[_K][0]])
+        self._hi = np.array([*(tuple(b[1] for b in cfg.bounds[:_K]) * s), cfg.bounds[_K][1]])
+        self._resolution = np.array([*((0.3, 0.03, 0.05) * s), 0.01])
+        """Changes smaller than these (mm, deg, deg, mix) do not rebuild the estimator."""
+        self._rss = np.zeros(2)  # convention ends: mix 0 and mix 1, residual sums
+        self._findings: dict[str, str] = {}
+        self._rows_evidence: list[str | None] = [None] * s
+        self._cols_ratio: list[float | None] = [None] * s
+        self._learned = self._snapshot()
+
+    # --- the pipeline's interface ------------------------------------------------------
+    @property
+    def learned(self) -> LearnedRig:
+        """What has been learned so far."""
+        return self._learned
+
+    def observe(self, estimator: BestEstimator, frames: Mapping[str, ZoneFrame | None],
+                background: BackgroundModel, t_s: float) -> bool:
+        """Learn from the estimator's last fit of ``frames`` (call right after it).
+
+        Returns True when the learned rig changed: the caller then rebuilds its estimator
+        from :meth:`LearnedRig.apply`.
+        """
+        changed = self._check_rows(background)
+        ev = estimator.last_fit
+        if ev is None or t_s - self._last_t < self.config.min_interval_s:
+            return changed
+        z = self.rig.resolution
+        seen = (ev.code == USED) | (ev.code == OUTLIER)
+        if len(self._ids) < 2 or min(int(np.count_nonzero(seen[j * z:(j + 1) * z]))
+                                     for j in range(len(self._ids))) < self.config.min_zones:
+            return changed
+        self._last_t = t_s
+        self._frames += 1
+        changed |= self._silhouette(estimator, ev)
+        if not all(self._cols_done) and t_s - self._col_last_t >= self.config.mirror_interval_s \
+                and self._off_axis(estimator, ev):
+            self._col_last_t = t_s
+            changed |= self._columns(estimator, frames, background)
+        if self.learn_continuous and not changed \
+                and min(self._zone_counts(estimator, ev)) >= self.config.min_zones:
+            changed |= self._bundle(estimator, ev)
+        if changed:
+            self._learned = self._snapshot()
+        return changed
+
+    # --- discrete: rows from the floor -------------------------------------------------
+    def _check_rows(self, background: BackgroundModel) -> bool:
+        changed = False
+        for j, sid in enumerate(self._ids):
+            if self._rows_checked[j] or not background.is_learned(sid):
+                continue
+            dist = background.distances(sid)
+            if dist is None or dist.shape[0] != self.rig.resolution:
+                continue
+            self._rows_checked[j] = True
+            n = grid_size(self.rig.resolution)
+            q = max(1, round(n * self.config.floor_quarter))
+            grid = np.isfinite(dist.reshape(n, n))
+            top, bottom = int(grid[:q].sum()), int(grid[-q:].sum())
+            zones = q * n
+            if top >= 4 and (top + 1) / (bottom + 1) >= self.config.ratio:
+                self._rows_reversed[j] = True
+                self._rows_evidence[j] = (
+                    f"its top rows see the floor: {top} of {zones} zones return something "
+                    f"there, {bottom} of {zones} in its bottom rows")
+                self._reset_sensor(j)
+                changed = True
+        if changed:
+            self._learned = self._snapshot()
+        return changed
+
+    # --- discrete: roll from the target's silhouette -------------------------------------
+    def _silhouette(self, estimator: BestEstimator, ev: FitEvidence) -> bool:
+        z = self.rig.resolution
+        n = grid_size(z)
+        changed = False
+        for j, sid in enumerate(self._ids):
+            if self._sil_done[j]:
+                continue
+            code = ev.code[j * z:(j + 1) * z]
+            fg = np.flatnonzero((code == USED) | (code == OUTLIER))
+            if fg.size < 3:
+                continue
+            up = estimator.adjustment.of(sid).layout.permutation(z)[fg]
+            r, c = (up // n).astype(float), (up % n).astype(float)
+            r -= r.mean()
+            c -= c.mean()
+            sil = self._sil[j]
+            sil.frames += 1
+            sil.srr += float(r @ r)
+            sil.scc += float(c @ c)
+            sil.src += float(r @ c)
+            if sil.frames < self.config.silhouette_min_frames:
+                continue
+            self._sil_done[j] = True
+            # Angle of the band's long axis from the vertical (grid rows down, columns to
+            # the sensor's right as seen from behind: column index grows to its right).
+            angle = 0.5 * math.degrees(math.atan2(2.0 * sil.src, sil.srr - sil.scc))
+            tr = sil.srr + sil.scc
+            det = sil.srr * sil.scc - sil.src**2
+            disc = math.sqrt(max(tr * tr / 4.0 - det, 0.0))
+            long_, short = tr / 2.0 + disc, max(tr / 2.0 - disc, 1e-9)
+            nearest = 45.0 * round(angle / 45.0)
+            if nearest in (0.0, -0.0) or long_ / short < 2.5 or abs(angle - nearest) > 15:
+                continue
+            roll = _roll_from_band(nearest)
+            self._roll[j] = roll
+            self._findings[f"roll {sid}"] = (
+                f"sensor {sid} looks rolled by {roll:+.0f} deg (the target shows as a band "
+                f"{angle:+.0f} deg from vertical in its zones, {long_ / short:.0f}x longer "
+                f"than wide): set roll_deg = {roll:.0f}")
+            self._reset_sensor(j)
+            changed = True
+        return changed
+
+    # --- discrete: columns from the two sensors' agreement -------------------------------
+    def _off_axis(self, estimator: BestEstimator, ev: FitEvidence) -> bool:
+        """Whether the joint fit puts the target where an undecided sensor's mirror image
+        would lie clearly elsewhere (the test costs two single-sensor fits)."""
+        for j, pose in enumerate(estimator.rig.sensors):
+            if self._cols_done[j]:
+                continue
+            v = np.array([ev.x_mm - pose.x_mm, ev.y_mm - pose.y_mm])
+            u = np.array([math.cos(pose.yaw_deg * _DEG), math.sin(pose.yaw_deg * _DEG)])
+            across = abs(float(v[0] * u[1] - v[1] * u[0]))  # distance from the axis
+            if 2.0 * across > self.config.mirror_min_separation_mm:
+                return True
+        return False
+
+    def _columns(self, estimator: BestEstimator, frames: Mapping[str, ZoneFrame | None],
+                 background: BackgroundModel) -> bool:
+        plain, mirrored = [], []
+        for sid in self._ids:
+            only = {s: (f if s == sid else None) for s, f in frames.items()}
+            raw = estimator.estimate_raw(only, background)
+            if not raw.valid or raw.x_mm is None or raw.y_mm is None:
+                estimator.last_fit = None
+                return False
+            pose = estimator.rig.sensor(sid)
+            o = pose.position_mm[:2]
+            u = np.array([math.cos(pose.yaw_deg * _DEG), math.sin(pose.yaw_deg * _DEG)])
+            p = np.array([raw.x_mm, raw.y_mm])
+            v = p - o
+            plain.append(p)
+            mirrored.append(o + 2.0 * (v @ u) * u - v)
+        estimator.last_fit = None
+        self._col_samples.append(_ColumnSample(plain, mirrored))
+        del self._col_samples[:-80]
+        return self._decide_columns()
+
+    def _decide_columns(self) -> bool:
+        cfg = self.config
+        s = len(self._ids)
+        if s != 2:
+            return False
+        cap2 = 250.0**2
+        floor2 = 25.0**2
+        costs = np.zeros((2, 2))
+        informative = [0, 0]
+        for smp in self._col_samples:
+            for j in range(2):
+                if np.hypot(*(smp.plain[j] - smp.mirrored[j])) > cfg.mirror_min_separation_mm:
+                    informative[j] += 1
+            for a in range(2):
+                for b in range(2):
+                    qa = smp.mirrored[0] if a else smp.plain[0]
+                    qb = smp.mirrored[1] if b else smp.plain[1]
+                    d2 = float(np.sum((qa - qb) ** 2))
+                    costs[a, b] += min(d2, cap2) + floor2
+        changed = False
+        for j in range(s):
+            if self._cols_done[j] or informative[j] < cfg.mirror_min_frames:
+                continue
+            as_is = costs[0].min() if j == 0 else costs[:, 0].min()
+            flip = costs[1].min() if j == 0 else costs[:, 1].min()
+            if flip * cfg.ratio <= as_is:
+                self._cols_done[j] = True
+                self._cols_reversed[j] = not self._cols_reversed[j]
+                self._cols_ratio[j] = as_is / flip
+                self._reset_sensor(j)
+                self._col_samples.clear()
+                changed = True
+            elif as_is * cfg.ratio <= flip or informative[j] >= cfg.mirror_max_frames:
+                self._cols_done[j] = True
+        return changed
+
+    # --- continuous: Gauss-Newton with the positions eliminated --------------------------
+    def _bundle(self, estimator: BestEstimator, ev: FitEvidence) -> bool:
+        """Add one frame's information about the continuous parameters (position
+        eliminated); every ``batch_frames`` frames take a step."""
+        n = ev.n
+        s = len(self._ids)
+        p = self._p
+        jt = self.parameter_jacobian(estimator, ev)
+        # One weighted Gram matrix of [J_position, J_parameters, r] gives everything.
+        basis = np.column_stack([ev.jacobian.T, jt, ev.residual])
+        gram = (basis * ev.weight[:, None]).T @ basis
+        a = gram[:2, :2] + np.eye(2) * 1e-9
+        b = gram[:2, 2:2 + p]
+        a_inv_b = np.linalg.solve(a, b)
+        fw = self.config.frame_weight
+        self._hb += (gram[2:2 + p, 2:2 + p] - b.T @ a_inv_b) * fw
+        self._gb += (gram[2:2 + p, -1] - a_inv_b.T @ gram[:2, -1]) * fw
+        self._convention_evidence(gram, s)
+        kept = ev.weight[:n] > 0.0
+        ts = ev.zones[:n] // self.rig.resolution
+        for j in range(s):
+            sel = kept & (ts == j)
+            if sel.any():
+                self._noise_samples[j].add(np.abs(ev.residual[:n][sel])
+                                           * self._noise[j])
+        self._batch += 1
+        if self._batch < self.config.batch_frames:
+            return False
+        return self._step()
+
+    def parameter_jacobian(self, estimator: BestEstimator, ev: FitEvidence) -> FloatArray:
+        """Derivatives of the fit's normalised residuals by the continuous parameters at
+        the fitted position, shape (M, P): a yaw turns the target about the sensor, so
+        ``d r / d yaw = -J . t`` with ``t`` the tangential vector (per radian); the excess
+        shifts every target reading, pitch and convention mix scale them."""
+        z = self.rig.resolution
+        rows = ev.zones
+        n = ev.n
+        m = rows.shape[0]
+        p = self._p
+        sens = rows // z
+        origin = self._origins[sens]
+        tang = np.column_stack([origin[:, 1] - ev.y_mm, ev.x_mm - origin[:, 0]])
+        jac = ev.jacobian  # (2, M)
+        jt = np.zeros((m, p))
+        all_rows = np.arange(m)
+        jt[all_rows, _K * sens + _YAW] = -(jac[0] * tang[:, 0] + jac[1] * tang[:, 1]) * _DEG
+        target = all_rows[:n]
+        ts = sens[:n]
+        zr = rows[:n]
+        inv_sig = 1.0 / ev.sigma_mm
+        d = ev.reading_mm
+        pitch = self._pitch_rad[ts]
+        tan_el = np.tan(estimator.zone_angles_rad[1][zr])
+        s_pitch = np.cos(pitch) - tan_el * np.sin(pitch)
+        q1 = estimator.zone_convention[zr] - 1.0
+        mix = 1.0 + self._theta[-1] * q1
+        jt[target, _K * ts + _EXCESS] = -inv_sig
+        jt[target, _K * ts + _PITCH] = d * mix * (-np.sin(pitch) - tan_el * np.cos(pitch)) \
+            * (_DEG * inv_sig)
+        jt[target, p - 1] = d * s_pitch * q1 * inv_sig
+        return jt
+
+    def _convention_evidence(self, gram: FloatArray, s: int) -> None:
+        """Residual sums of this frame at convention mix 0 and 1, with the position and
+        the range excesses re-fitted (linearly), for the words about the distance model.
+        From the frame's Gram matrix: columns 0-1 the position, 2 + K j the excesses,
+        2 + P - 1 the mix, the last the residual."""
+        p = self._p
+        fit = [0, 1, *(2 + _K * j + _EXCESS for j in range(s))]
+        mix_col = 2 + p - 1
+        gxx = gram[np.ix_(fit, fit)] + np.eye(len(fit)) * 1e-9
+        now = self._theta[-1]
+        for end in (0, 1):
+            dm = end - now
+            # y = r + dm * c; RSS = y'y - y'X (X'X)^-1 X'y
+            yy = gram[-1, -1] + 2 * dm * gram[mix_col, -1] + dm * dm * gram[mix_col, mix_col]
+            xy = gram[fit, -1] + dm * gram[fit, mix_col]
+            self._rss[end] += float(yy - xy @ np.linalg.solve(gxx, xy))
+
+    def _step(self) -> bool:
+        """One damped Gauss-Newton step from the batch and the information before it."""
+        cfg = self.config
+        h = self._info + self._hb
+        try:
+            delta = -np.linalg.solve(h, self._gb)
+        except np.linalg.LinAlgError:
+            delta = np.zeros(self._p)
+        delta = np.clip(delta, -self._caps, self._caps)
+        before = self._theta.copy()
+        self._theta = np.clip(self._theta + delta, self._lo, self._hi)
+        self._info = self._prior_info + cfg.forget * (h - self._prior_info)
+        self._hb[:] = 0.0
+        self._gb[:] = 0.0
+        self._batch = 0
+        self._steps += 1
+        noise_changed = False
+        for j in range(len(self._ids)):
+            ring = self._noise_samples[j]
+            if ring.count >= 30:
+                scale = min(max(1.4826 * ring.median(), 1.0), 4.0)
+                if abs(scale - self._noise[j]) > 0.05:
+                    self._noise[j] = scale
+                    noise_changed = True
+        self._decide_convention()
+        moved = np.abs(self._theta - before) > self._resolution
+        self._learned = self._snapshot()
+        return bool(moved.any()) or noise_changed
+
+    def _decide_convention(self) -> None:
+        rss0, rss1 = self._rss
+        if min(rss0, rss1) <= 0:
+            return
+        mix = self._theta[-1]
+        other = "radial" if self.rig.distance_model == "axial" else "axial"
+        if mix > 0.5 and rss0 >= self.config.ratio * rss1:
+            self._findings["distance"] = (
+                f"distance readings look {other} ({other} fits {rss0 / rss1:.0f}x better "
+                f"than {self.rig.distance_model}): set distance_model = \"{other}\"")
+        elif mix < 0.5 and rss1 >= self.config.ratio * rss0:
+            self._findings.pop("distance", None)
+
+    # --- helpers --------------------------------------------------------------------------
+    def _zone_counts(self, estimator: BestEstimator, ev: FitEvidence) -> list[int]:
+        z = self.rig.resolution
+        sens = ev.zones[:ev.n] // z
+        kept = ev.weight[:ev.n] > 0.0
+        return [int(np.count_nonzero(kept & (sens == j))) for j in range(len(self._ids))]
+
+    def _reset_sensor(self, j: int) -> None:
+        """A discrete change of sensor ``j`` makes what was learned under the old one
+        meaningless (the other sensor's values compensated for it too): start over."""
+        self._theta[:] = 0.0
+        self._info = self._prior_info.copy()
+        self._hb[:] = 0.0
+        self._gb[:] = 0.0
+        self._batch = 0
+        self._rss[:] = 0.0
+
+    def _snapshot(self) -> LearnedRig:
+        try:
+            cov = np.linalg.inv(self._info)
+        except np.linalg.LinAlgError:
+            cov = np.full((self._p, self._p), np.inf)
+        sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+        sensors = {}
+        for j, sid in enumerate(self._ids):
+            th = self._theta[_K * j:_K * j + _K]
+            layout = ZoneLayout(self._rows_reversed[j], self._cols_reversed[j])
+            sensors[sid] = LearnedSensor(
+                layout=layout, roll_deg=self._roll[j], excess_mm=float(th[_EXCESS]),
+                yaw_offset_deg=float(th[_YAW]), pitch_deg=float(th[_PITCH]),
+                noise_factor=self._noise[j],
+                sigma=tuple(float(v) for v in sd[_K * j:_K * j + _K]))  # type: ignore[arg-type]
+        self._pitch_rad = np.radians(self._theta[_PITCH:-1:_K])
+        found = [self._orientation_finding(j) for j in range(len(self._ids))]
+        findings = [f for f in found if f] + list(self._findings.values())
+        return LearnedRig(sensors, float(self._theta[-1]), float(sd[-1]), self._frames,
+                          self._steps, tuple(findings))
+
+    def _orientation_finding(self, j: int) -> str | None:
+        """The sentence about sensor ``j``'s zone grid, or None when it looks upright."""
+        name = ZoneLayout(self._rows_reversed[j], self._cols_reversed[j]).orientation
+        if name == "upright":
+            return None
+        ratio = self._cols_ratio[j]
+        why = [f"{_orientation_phrase(name)} fits {ratio:.0f}x better"] if ratio else []
+        if self._rows_evidence[j]:
+            why.append(str(self._rows_evidence[j]))
+        return (f"sensor {self._ids[j]} looks mounted {name.replace('_', ' ')} "
+                f"({'; '.join(why)}): {ADVICE[name]}")
+
+    @property
+    def covariance(self) -> FloatArray:
+        """Posterior covariance of the continuous parameters (P x P)."""
+        return np.asarray(np.linalg.inv(self._info))
+
+
+def _roll_from_band(angle_deg: float) -> float:
+    """The sensor roll that shows a vertical target as a band at ``angle_deg`` from the
+    grid's vertical (positive: the band's top leans toward higher column indices)."""
+    return -angle_deg if abs(angle_deg) < 90 else 90.0
+
+
+def _orientation_phrase(name: str) -> str:
+    return {"upright": "upright", "upside_down": "roll 180", "mirrored": "mirrored columns",
+            "flipped": "reversed rows"}[name]
