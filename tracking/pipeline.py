@@ -45,6 +45,7 @@ class Pipeline:
         self.learner = RigLearner(self.rig, learner_config or LearnerConfig(),
                                   learn_continuous=calibration is None) if learn_rig else None
         self.tracker = Tracker(tracker_config)
+        self._ready = False
         self.estimator = ""
         self.set_estimator(estimator)
 
@@ -54,6 +55,12 @@ class Pipeline:
             raise ValueError(f"unknown estimator {name!r}; choose one of {', '.join(ESTIMATORS)}")
         self.estimator = name
         self.tracker.reset()
+
+    def _background_ready(self) -> bool:
+        if self._ready:
+            return True
+        self._ready = all(self.background.is_learned(p.id) for p in self.rig.sensors)
+        return self._ready
 
     @property
     def learned_rig(self) -> LearnedRig | None:
@@ -84,6 +91,11 @@ class Pipeline:
             for frame in frames.values():
                 if frame is not None:
                     self.background.observe(frame)
+            if not self._background_ready():
+                # Until the empty scene is known, a board or the floor seen by a sensor
+                # whose orientation is not yet known would pass as a target.
+                return TrackResult.no_target(t_s, best.NAME, {},
+                                             ("no_target", "learning_background"))
         hint = None
         state = self.tracker.state
         if state is not None and self.tracker.confirmed:

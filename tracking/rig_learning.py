@@ -122,6 +122,9 @@ class LearnerConfig:
     silhouette_min_frames: int = 8
     floor_quarter: float = 0.25
     """Share of the rows at the top and at the bottom compared by the floor test."""
+    near_factor: float = 1.5
+    """A background return nearer than this many baselines is a near surface (the floor,
+    the frame's boards), not a far wall."""
 
 
 @dataclass(frozen=True)
@@ -311,7 +314,7 @@ class RigLearner:
         """Changes smaller than these (mm, deg, deg, mix) do not rebuild the estimator."""
         self._rss = np.zeros(2)  # convention ends: mix 0 and mix 1, residual sums
         self._findings: dict[str, str] = {}
-        self._rows_evidence: list[str | None] = [None] * s
+        self._rows_evidence: list[tuple[str, str] | None] = [None] * s
         self._cols_ratio: list[float | None] = [None] * s
         self._learned = self._snapshot()
 
@@ -353,6 +356,11 @@ class RigLearner:
 
     # --- discrete: rows from the floor -------------------------------------------------
     def _check_rows(self, background: BackgroundModel) -> bool:
+        """Which way is up, from the learned empty scene: the floor and the frame's boards
+        are near surfaces below the sensors, so in an upright sensor near returns show in
+        its bottom rows and not in its top ones (far walls and a ceiling may show there).
+        Sets the rows of a sensor whose top rows see them; records the evidence either
+        way (the column test uses it to tell upside down from mirrored)."""
         changed = False
         for j, sid in enumerate(self._ids):
             if self._rows_checked[j] or not background.is_learned(sid):
@@ -363,16 +371,22 @@ class RigLearner:
             self._rows_checked[j] = True
             n = grid_size(self.rig.resolution)
             q = max(1, round(n * self.config.floor_quarter))
-            grid = np.isfinite(dist.reshape(n, n))
-            top, bottom = int(grid[:q].sum()), int(grid[-q:].sum())
+            near = (np.isfinite(dist) & (dist < self.config.near_factor
+                                         * max(self.rig.baseline_mm, 500.0))).reshape(n, n)
+            top, bottom = int(near[:q].sum()), int(near[-q:].sum())
+            need = max(2, n // 2)
             zones = q * n
-            if top >= 4 and (top + 1) / (bottom + 1) >= self.config.ratio:
-                self._rows_reversed[j] = True
-                self._rows_evidence[j] = (
-                    f"its top rows see the floor: {top} of {zones} zones return something "
-                    f"there, {bottom} of {zones} in its bottom rows")
-                self._reset_sensor(j)
-                changed = True
+            ratio = self.config.ratio * 0.75
+            where = (f"{top} of the {zones} zones of its top rows and {bottom} of the {zones} "
+                     "of its bottom rows return a near surface (floor, boards)")
+            if top >= need and (top + 1) >= ratio * (bottom + 1):
+                self._rows_evidence[j] = ("reversed", f"its top rows see the floor: {where}")
+                if not self._rows_reversed[j]:
+                    self._rows_reversed[j] = True
+                    self._reset_sensor(j)
+                    changed = True
+            elif bottom >= need and (bottom + 1) >= ratio * (top + 1):
+                self._rows_evidence[j] = ("normal", f"its bottom rows see the floor: {where}")
         if changed:
             self._learned = self._snapshot()
         return changed
@@ -485,6 +499,12 @@ class RigLearner:
                 self._cols_done[j] = True
                 self._cols_reversed[j] = not self._cols_reversed[j]
                 self._cols_ratio[j] = as_is / flip
+                # For a vertical target a sensor upside down (roll 180) and one whose
+                # image is mirrored look the same; unless the floor says the rows run as
+                # they should, take the common mistake: upside down.
+                evidence = self._rows_evidence[j]
+                if evidence is None or evidence[0] != "normal":
+                    self._rows_reversed[j] = not self._rows_reversed[j]
                 self._reset_sensor(j)
                 self._col_samples.clear()
                 changed = True
@@ -659,8 +679,12 @@ class RigLearner:
             return None
         ratio = self._cols_ratio[j]
         why = [f"{_orientation_phrase(name)} fits {ratio:.0f}x better"] if ratio else []
-        if self._rows_evidence[j]:
-            why.append(str(self._rows_evidence[j]))
+        evidence = self._rows_evidence[j]
+        if evidence is not None:
+            why.append(evidence[1])
+        elif name in ("upside_down", "mirrored"):
+            why.append("a mirrored image would fit the target as well, and the empty scene "
+                       "does not show which way is up")
         return (f"sensor {self._ids[j]} looks mounted {name.replace('_', ' ')} "
                 f"({'; '.join(why)}): {ADVICE[name]}")
 
