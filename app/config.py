@@ -115,7 +115,7 @@ class Settings(BaseSettings):
     resolution: Literal[16, 64] = 16
     ranging_hz: int = Field(15, description="1-60 at 4x4 (16 zones), 1-15 at 8x8 (64 zones)")
     integration_time_ms: int = Field(10, ge=2, le=1000)
-    estimator: Literal["paper", "best"] = "best"
+    estimator: Literal["paper", "paper-program", "best"] = "best"
     distance_model: Literal["axial", "radial"] = "axial"
     host: str = "127.0.0.1"
     port: int = Field(8000, ge=1, le=65535)

@@ -1,6 +1,7 @@
 """The tracking pipeline the service, ``evaluate`` and the benchmarks run per frame pair.
 
-``paper`` is the paper's estimator, raw (no background, no tracker). ``best`` corrects the
+``paper`` is the paper's estimator, raw (no background, no tracker); ``paper-program`` the
+paper's published program as it ran (:mod:`tracking.paper_program`), raw too. ``best`` corrects the
 frames with the calibration, learns the background online unless one was captured, runs the
 ``best`` estimator and then the Kalman tracker; the result's ``x_mm``/``y_mm`` are the
 tracker's, ``raw_x_mm``/``raw_y_mm`` the estimator's for this frame.
@@ -17,10 +18,11 @@ from tracking.best import BestConfig, BestEstimator
 from tracking.calibration import Calibration
 from tracking.frames import ZoneFrame
 from tracking.geometry import Rig
+from tracking.paper_program import PaperProgram
 from tracking.result import TrackResult
 from tracking.tracker import Tracker, TrackerConfig
 
-ESTIMATORS = ("paper", "best")
+ESTIMATORS = ("paper", "paper-program", "best")
 
 
 class Pipeline:
@@ -38,15 +40,17 @@ class Pipeline:
         self.learn_online = learn_online and not self.background.sensors
         self._best = BestEstimator(self.rig, best_config)
         self.tracker = Tracker(tracker_config)
+        self._program = PaperProgram(self.rig)
         self.estimator = ""
         self.set_estimator(estimator)
 
     def set_estimator(self, name: str) -> None:
-        """Switch estimator (``paper`` or ``best``); the tracker starts afresh."""
+        """Switch estimator (one of ``ESTIMATORS``); the tracker starts afresh."""
         if name not in ESTIMATORS:
             raise ValueError(f"unknown estimator {name!r}; choose one of {', '.join(ESTIMATORS)}")
         self.estimator = name
         self.tracker.reset()
+        self._program.reset()
 
     def reset(self) -> None:
         """Forget the track (the background model is kept)."""
@@ -68,6 +72,8 @@ class Pipeline:
         frames = self._correct(frames)
         if self.estimator == "paper":
             return paper.estimate(self.rig, frames, t_s)
+        if self.estimator == "paper-program":
+            return self._program.estimate(frames, t_s)
         if self.learn_online:
             for frame in frames.values():
                 if frame is not None:

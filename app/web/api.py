@@ -206,7 +206,7 @@ class ConfigPatch(BaseModel):
     resolution: Literal[16, 64] | None = Field(None, description="16 (4x4) or 64 (8x8)")
     ranging_hz: int | None = Field(None, ge=1, le=60, description="1-60 at 4x4, 1-15 at 8x8")
     integration_time_ms: int | None = Field(None, ge=2, le=1000)
-    estimator: Literal["paper", "best"] | None = None
+    estimator: Literal["paper", "paper-program", "best"] | None = None
     target_radius_mm: float | None = Field(None, gt=0, le=1000)
 
 

@@ -25,7 +25,7 @@ def test_paper_pipeline_is_raw_and_best_is_tracked() -> None:
     assert "tentative" in out[0].flags
     assert np.hypot(out[-1].x_mm - 500.0, out[-1].y_mm - 500.0) < 2.0
     assert out[-1].vx_mm_s is not None and abs(out[-1].vx_mm_s) < 50.0
-    with pytest.raises(ValueError, match="paper, best"):
+    with pytest.raises(ValueError, match="paper, paper-program, best"):
         pipe.set_estimator("magic")
 
 
