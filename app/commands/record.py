@@ -20,7 +20,13 @@ from pathlib import Path
 from typing import Any
 
 from app.commands._common import add_config_options, settings_from_args
-from app.commands.simulate import check_choice, check_out, check_seconds
+from app.commands.simulate import (
+    add_rig_arguments,
+    check_choice,
+    check_out,
+    check_seconds,
+    rig_options,
+)
 from app.errors import CliError
 
 log = logging.getLogger(__name__)
@@ -44,9 +50,7 @@ def register(sub: Any) -> None:
                         help="noise seed of the simulated rig (with --sim)")
     parser.add_argument("--lighting", default=None, metavar="|".join(LIGHTINGS),
                         help="override the scenario's lighting (with --sim)")
-    parser.add_argument("--imperfect", action="store_true",
-                        help="give the simulated sensors random mounting and range errors "
-                        "(with --sim)")
+    add_rig_arguments(parser)
     parser.add_argument("--force", action="store_true", help="overwrite OUT if it exists")
     add_config_options(parser)
     parser.set_defaults(func=_record)
@@ -70,8 +74,11 @@ def _record(args: argparse.Namespace) -> int:
 
     check_seconds(args.seconds)
     check_out(args.out, args.force)
-    if args.sim is None and (args.lighting is not None or args.seed != 0 or args.imperfect):
-        raise CliError("--lighting, --seed and --imperfect only apply with --sim SCENARIO")
+    rig_flags = (args.imperfect or args.rig != "nominal" or args.rig_seed is not None
+                 or args.physics is not None or args.extra)
+    if args.sim is None and (args.lighting is not None or args.seed != 0 or rig_flags):
+        raise CliError("--lighting, --seed and --imperfect (or --rig, --rig-seed, --physics, "
+                       "--extra) only apply with --sim SCENARIO")
     check_choice("--sim", args.sim, SCENARIOS)
     loaded = settings_from_args(args)
     settings = loaded.settings
@@ -103,12 +110,11 @@ def _sim_sources(args: argparse.Namespace, settings: Any, firmware: Any, clock: 
     from drivers.emulator import EmulatedBus
     from drivers.sim.scenarios import make_scenario
     from drivers.vl53l7cx import VL53L7CX
-    from tracking.geometry import Rig
 
     try:
         scen = make_scenario(args.sim, seed=args.seed, resolution=settings.resolution,
                              ranging_hz=settings.ranging_hz, lighting=args.lighting,
-                             imperfect=args.imperfect)
+                             **rig_options(args))
     except ValueError as exc:
         raise CliError(str(exc)) from None
     scene = scen.scene
@@ -120,8 +126,7 @@ def _sim_sources(args: argparse.Namespace, settings: Any, firmware: Any, clock: 
             return VL53L7CX(bus, 0x29, bus_label=f"sim-{sid}", firmware=firmware)
 
         sources[sid] = ChipSource(sid, make, integration_time_ms=settings.integration_time_ms)
-    rig = Rig(scene.rig.sensors, settings.resolution, scen.target_radius_mm,
-              scene.rig.distance_model)
+    rig = scen.nominal_rig()
     meta = {**scen.meta, "source": "sim (emulated chips through the driver)"}
     return sources, rig, meta, scene.truth
 

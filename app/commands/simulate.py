@@ -43,11 +43,47 @@ def register(sub: Any) -> None:
     parser.add_argument("--target-order", default="strongest",
                         metavar="|".join(TARGET_ORDERS),
                         help="which peak a zone reports (ULD default: strongest)")
-    parser.add_argument("--imperfect", action="store_true",
-                        help="give each sensor random mounting and range errors (seeded); the "
-                        "header keeps the nominal rig, meta.sensor_errors_truth the truth")
+    add_rig_arguments(parser)
     parser.add_argument("--force", action="store_true", help="overwrite OUT if it exists")
     parser.set_defaults(func=_simulate)
+
+
+def add_rig_arguments(parser: Any) -> None:
+    """``--rig``, ``--rig-seed``, ``--physics``, ``--extra`` and ``--imperfect`` (simulate and
+    record --sim): how the simulated world departs from the header's nominal rig."""
+    from drivers.sim.physics import PRESETS
+    from drivers.sim.rigs import EXTRAS, RIG_KINDS
+
+    parser.add_argument("--rig", default="nominal", metavar="|".join(RIG_KINDS),
+                        help="deviations from the header's rig that no estimator is told: "
+                        "nominal (none), imperfect (small mounting/range errors), random "
+                        "(everything of docs/validation.md, drawn from --rig-seed)")
+    parser.add_argument("--rig-seed", type=int, default=None, metavar="N",
+                        help="seed of the deviations (default: --seed)")
+    parser.add_argument("--physics", default=None, metavar="|".join(PRESETS),
+                        help="the simulator's free physics: fitted to the paper's tables "
+                        "(default) or ideal (what the best estimator's model assumes)")
+    parser.add_argument("--extra", action="append", default=[], metavar="|".join(EXTRAS),
+                        help="add a person: outside (beyond the open side) or second-person "
+                        "(walking through the frame, unlabelled); repeatable")
+    parser.add_argument("--imperfect", action="store_true", help="same as --rig imperfect")
+
+
+def rig_options(args: argparse.Namespace) -> dict[str, Any]:
+    """make_scenario keyword arguments from :func:`add_rig_arguments`' options (checked)."""
+    from drivers.sim.physics import PRESETS
+    from drivers.sim.rigs import EXTRAS, RIG_KINDS
+
+    check_choice("--rig", args.rig, RIG_KINDS)
+    check_choice("--physics", args.physics, tuple(PRESETS))
+    for extra in args.extra:
+        check_choice("--extra", extra, EXTRAS)
+    if args.imperfect and args.rig not in ("nominal", "imperfect"):
+        raise CliError(f"--imperfect and --rig {args.rig}: choose one")
+    if args.rig_seed is not None and args.rig_seed < 0:
+        raise CliError(f"--rig-seed {args.rig_seed}: must be 0 or more")
+    return {"rig": "imperfect" if args.imperfect else args.rig, "rig_seed": args.rig_seed,
+            "physics": args.physics, "extras": tuple(args.extra)}
 
 
 def parse_resolution(value: str | int) -> int:
@@ -98,7 +134,6 @@ def _simulate(args: argparse.Namespace) -> int:
     from drivers.recording import RecordingHeader, RecordingWriter
     from drivers.sim.scenarios import SCENARIOS, make_scenario
     from drivers.sim.scene import LIGHTINGS, TARGET_ORDERS
-    from tracking.geometry import Rig
 
     check_choice("--scenario", args.scenario, SCENARIOS)
     check_choice("--lighting", args.lighting, LIGHTINGS)
@@ -111,10 +146,9 @@ def _simulate(args: argparse.Namespace) -> int:
     check_out(args.out, args.force)
     scen = make_scenario(args.scenario, seed=args.seed, resolution=resolution, ranging_hz=hz,
                          lighting=args.lighting, target_order=args.target_order,
-                         imperfect=args.imperfect)
+                         **rig_options(args))
     rig = scen.scene.rig
-    header = RecordingHeader.from_rig(
-        Rig(rig.sensors, resolution, scen.target_radius_mm, rig.distance_model), hz, scen.meta)
+    header = RecordingHeader.from_rig(scen.nominal_rig(), hz, scen.meta)
     seconds = scen.duration_s if args.seconds is None else args.seconds
     try:
         with RecordingWriter(args.out, header) as writer:
@@ -124,5 +158,6 @@ def _simulate(args: argparse.Namespace) -> int:
         raise CliError(f"{args.out}: cannot write: {exc.strerror or exc}") from None
     print(f"{args.out}: {writer.frames_written} frames ({len(rig.sensors)} sensors, "
           f"{resolution} zones, {hz:g} Hz, {seconds:g} s) and {writer.truths_written} truth "
-          f"lines; scenario {args.scenario}, lighting {scen.meta['lighting']}, seed {args.seed}")
+          f"lines; scenario {args.scenario}, lighting {scen.meta['lighting']}, seed {args.seed}, "
+          f"rig {scen.meta['sim_truth']['rig']}, physics {scen.scene.physics.name}")
     return 0

@@ -2,7 +2,10 @@
 
 Every function takes rays as one origin ``(3,)`` and unit directions ``(R, 3)`` and returns,
 per ray, the distance along the ray to the first hit (``inf`` for none), the surface's
-reflectance and the cosine of the incidence angle (between the ray and the surface normal).
+reflectance, the cosine of the incidence angle (between the ray and the surface normal) and
+the range the return carries beyond the surface (``excess_mm``: light scattered below a
+target's surface; zero for boards, floor and walls). Which surface is first is decided by
+the geometric distance alone.
 Shapes: infinite planes (floor, room walls), axis-aligned boxes (the frame's boards) and
 vertical cylinders of finite height (targets). No loops over rays.
 """
@@ -49,30 +52,45 @@ class Cylinder:
     z_lo_mm: float
     z_hi_mm: float
     reflectance: float
+    excess_mm: float = 0.0
 
 
 @dataclass(frozen=True)
 class Hits:
-    """First hit per ray: range (mm, inf if none), reflectance, cos(incidence)."""
+    """First hit per ray: range (mm, inf if none), reflectance, cos(incidence), excess."""
 
     range_mm: FloatArray
     reflectance: FloatArray
     cos_incidence: FloatArray
+    excess_mm: FloatArray | None = None  # None: no excess on any ray
 
     @classmethod
     def empty(cls, n: int) -> Hits:
         return cls(np.full(n, np.inf), np.zeros(n), np.zeros(n))
 
+    @property
+    def optical_range_mm(self) -> FloatArray:
+        """The range the returning light says: geometric range plus excess."""
+        return self.range_mm if self.excess_mm is None else self.range_mm + self.excess_mm
+
     def subset(self, mask: NDArray[np.bool_]) -> Hits:
         """The hits of the rays where ``mask`` is True."""
-        return Hits(self.range_mm[mask], self.reflectance[mask], self.cos_incidence[mask])
+        return Hits(self.range_mm[mask], self.reflectance[mask], self.cos_incidence[mask],
+                    None if self.excess_mm is None else self.excess_mm[mask])
 
     def nearest(self, other: Hits) -> Hits:
-        """Per ray, whichever of the two hits is closer."""
+        """Per ray, whichever of the two hits is geometrically closer."""
         take = other.range_mm < self.range_mm
+        if self.excess_mm is None and other.excess_mm is None:
+            excess = None
+        else:
+            mine = np.zeros_like(self.range_mm) if self.excess_mm is None else self.excess_mm
+            theirs = np.zeros_like(other.range_mm) if other.excess_mm is None \
+                else other.excess_mm
+            excess = np.where(take, theirs, mine)
         return Hits(np.where(take, other.range_mm, self.range_mm),
                     np.where(take, other.reflectance, self.reflectance),
-                    np.where(take, other.cos_incidence, self.cos_incidence))
+                    np.where(take, other.cos_incidence, self.cos_incidence), excess)
 
 
 def cast_planes(origin: FloatArray, dirs: FloatArray, planes: list[Plane]) -> Hits:
@@ -159,6 +177,7 @@ def cast_cylinders(rays: RayBundle, cylinders: list[Cylinder]) -> Hits:
     z_lo = np.array([cy.z_lo_mm for cy in cylinders])
     z_hi = np.array([cy.z_hi_mm for cy in cylinders])
     refl = np.array([cy.reflectance for cy in cylinders])
+    excess = np.array([cy.excess_mm for cy in cylinders])
     o = c - rays.origin[:2]  # (C, 2)
     outside = np.sum(o * o, axis=1) > rad**2  # a ray starting inside sees nothing of it
     u = rays.u_xy
@@ -181,4 +200,5 @@ def cast_cylinders(rays: RayBundle, cylinders: list[Cylinder]) -> Hits:
     rows = np.arange(n)
     best = t[rows, idx]
     found = np.isfinite(best)
-    return Hits(best, np.where(found, refl[idx], 0.0), np.where(found, cos_inc[rows, idx], 0.0))
+    return Hits(best, np.where(found, refl[idx], 0.0), np.where(found, cos_inc[rows, idx], 0.0),
+                np.where(found, excess[idx], 0.0) if excess.any() else None)

@@ -10,6 +10,7 @@ labels look swapped; one order for both keeps the two scenarios comparable.
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from typing import Any
@@ -18,20 +19,33 @@ import numpy as np
 
 from drivers.recording import Truth
 from drivers.registers import FREQ_LIMITS_HZ
-from drivers.sim.motion import Schedule, Segment, Still, person_crossings, random_walk
+from drivers.sim.motion import (
+    Schedule,
+    Segment,
+    Still,
+    Trajectory,
+    person_crossings,
+    random_walk,
+)
+from drivers.sim.physics import Physics, physics_preset
+from drivers.sim.rigs import Deviations, Extra, deviations_for, imperfect_deviations
 from drivers.sim.scene import (
     LIGHTINGS,
-    PERSON_RADIUS_MM,
-    PERSON_REFLECTANCE,
     Lighting,
     Scene,
     SensorError,
-    SimTarget,
     TargetOrder,
     frame_interior_mm,
 )
+from drivers.sim.targets import (
+    PERSON_RADIUS_MM,
+    PERSON_REFLECTANCE,
+    TARGET_REFLECTANCE,
+    SimTarget,
+    TargetShape,
+)
 from tracking.frames import ZoneFrame
-from tracking.geometry import grid_size
+from tracking.geometry import Rig, grid_size
 
 PAPER_POSITIONS_MM: tuple[tuple[str, tuple[float, float]], ...] = (
     ("P1", (330.0, 330.0)),
@@ -56,10 +70,13 @@ class Scenario:
     description: str
     target_order: TargetOrder = "strongest"
     meta: dict[str, Any] = field(default_factory=dict)
+    target_radius_mm: float = 50.0
+    """The configured (nominal) target radius: what the header says."""
 
-    @property
-    def target_radius_mm(self) -> float:
-        return self.scene.targets[0].radius_mm if self.scene.targets else 50.0
+    def nominal_rig(self) -> Rig:
+        """The rig a recording's header carries: poses, resolution and radius as configured,
+        the ``axial`` distance model; nothing of what the simulator did differently."""
+        return Rig(self.scene.rig.sensors, self.resolution, self.target_radius_mm, "axial")
 
     def items(self, seconds: float | None = None) -> Iterator[ZoneFrame | Truth]:
         """Frames of every sensor at the ranging rate, in time order, with truth changes.
@@ -95,86 +112,135 @@ def _changed(last: object, now: tuple[str, float, float] | None) -> bool:
     return bool(last[0] != now[0] or abs(last[1] - now[1]) > 0.5 or abs(last[2] - now[2]) > 0.5)
 
 
-def _paper(lighting: Lighting, seed: int, errors: Errors) -> tuple[Scene, float, str]:
+PAPER_ROLLS_DEG: tuple[float, float] = (0.0, 0.0)
+"""The nominal roll of the paper's two sensors in their brackets (header, not a deviation)."""
+
+
+def _scene(lighting: Lighting, seed: int, dev: Deviations, targets: list[SimTarget],
+           rolls_deg: tuple[float, float] = (0.0, 0.0)) -> Scene:
+    """The paper's frame with these targets, the deviations' world and its extra people."""
+    extras = [_extra(name, seed) for name in dev.extras]
+    return Scene.paper_rig(lighting=lighting, seed=seed, sensor_errors=dev.sensor_errors,
+                           targets=[*targets, *extras], physics=dev.physics,
+                           mount_height_mm=dev.mount_height_mm, rolls_deg=rolls_deg)
+
+
+def _extra(name: str, seed: int) -> SimTarget:
+    """An unlabelled person: beyond the open side, or walking through the frame."""
+    x0, _, x1, y1 = frame_interior_mm()
+    if name == "outside":
+        rng = np.random.default_rng([seed, 0x0B5])
+        path = random_walk(seed + 7, 600.0, (x0 + 100.0, y1 + 250.0, x1 - 100.0, y1 + 700.0),
+                           speed_mm_s=float(rng.uniform(0.0, 400.0)) or 1.0)
+        return SimTarget(path, radius_mm=PERSON_RADIUS_MM, reflectance=PERSON_REFLECTANCE,
+                         shape="person")
+    crossing = person_crossings(seed + 11, 600.0, frame_interior_mm(), label="other")
+    unlabelled = dataclasses.replace(crossing, label=None, inside=None)
+    return SimTarget(unlabelled, reflectance=PERSON_REFLECTANCE, shape="person")
+
+
+def _target(trajectory: Trajectory, radius_mm: float, dev: Deviations,
+            shape: TargetShape = "cylinder", reflectance: float = TARGET_REFLECTANCE
+            ) -> SimTarget:
+    """The scenario's target with the deviations' true radius and shape."""
+    return SimTarget(trajectory, radius_mm=radius_mm * dev.radius_scale,
+                     reflectance=reflectance, shape=dev.target_shape or shape)
+
+
+def _paper(lighting: Lighting, seed: int, dev: Deviations) -> tuple[Scene, float, str]:
     segments = [Segment(0.0, PAPER_EMPTY_S, None, None)]
     t = PAPER_EMPTY_S
     for label, xy in PAPER_POSITIONS_MM:
         segments.append(Segment(t, t + PAPER_HOLD_S, label, xy))
         t += PAPER_HOLD_S
-    scene = Scene.paper_rig(lighting=lighting, seed=seed, sensor_errors=errors,
-                            targets=[SimTarget(Schedule(tuple(segments)))])
-    return scene, t, (f"the paper's experiment ({lighting}): {PAPER_EMPTY_S:g} s empty frame, "
-                      f"then P1-P4 for {PAPER_HOLD_S:g} s each")
+    target = _target(Schedule(tuple(segments)), 50.0, dev)
+    return (_scene(lighting, seed, dev, [target], PAPER_ROLLS_DEG), t,
+            f"the paper's experiment ({lighting}): {PAPER_EMPTY_S:g} s empty frame, then "
+            f"P1-P4 for {PAPER_HOLD_S:g} s each")
 
 
-def _walk(lighting: Lighting, seed: int, errors: Errors) -> tuple[Scene, float, str]:
+def _walk(lighting: Lighting, seed: int, dev: Deviations) -> tuple[Scene, float, str]:
     duration = 60.0
     path = person_crossings(seed, duration, frame_interior_mm())
-    person = SimTarget(path, radius_mm=PERSON_RADIUS_MM, reflectance=PERSON_REFLECTANCE)
-    return (Scene.paper_rig(lighting=lighting, seed=seed, sensor_errors=errors, targets=[person],
-                            target_radius_mm=PERSON_RADIUS_MM), duration,
+    person = _target(path, PERSON_RADIUS_MM, dev, reflectance=PERSON_REFLECTANCE)
+    return (_scene(lighting, seed, dev, [person]), duration,
             "a person (150 mm radius cylinder) walking in through the open side at 1 m/s, "
             "stopping at random spots and walking out again; label null while outside")
 
 
-def _static(lighting: Lighting, seed: int, errors: Errors) -> tuple[Scene, float, str]:
-    target = SimTarget(Still(500.0, 500.0, "C"))
-    return (Scene.paper_rig(lighting=lighting, seed=seed, sensor_errors=errors,
-                            targets=[target]), 30.0,
+def _walk_legs(lighting: Lighting, seed: int, dev: Deviations) -> tuple[Scene, float, str]:
+    duration = 60.0
+    path = person_crossings(seed, duration, frame_interior_mm())
+    person = _target(path, PERSON_RADIUS_MM, dev, shape="person",
+                     reflectance=PERSON_REFLECTANCE)
+    return (_scene(lighting, seed, dev, [person]), duration,
+            "the walk with a person on two legs below a torso (drivers/sim/targets.py) "
+            "instead of a cylinder; the truth is the point between the legs")
+
+
+def _static(lighting: Lighting, seed: int, dev: Deviations) -> tuple[Scene, float, str]:
+    target = _target(Still(500.0, 500.0, "C"), 50.0, dev)
+    return (_scene(lighting, seed, dev, [target]), 30.0,
             "the paper's target standing still at (500, 500)")
 
 
-def _empty(lighting: Lighting, seed: int, errors: Errors) -> tuple[Scene, float, str]:
-    return (Scene.paper_rig(lighting=lighting, seed=seed, sensor_errors=errors), 10.0,
-            "the empty frame")
+def _empty(lighting: Lighting, seed: int, dev: Deviations) -> tuple[Scene, float, str]:
+    return _scene(lighting, seed, dev, []), 10.0, "the empty frame"
 
 
-def _random_walk(lighting: Lighting, seed: int, errors: Errors) -> tuple[Scene, float, str]:
+def _wander_bounds() -> tuple[float, float, float, float]:
     x0, y0, x1, y1 = frame_interior_mm()
     m = 120.0
-    path = random_walk(seed, 60.0, (x0 + m, y0 + m + 100.0, x1 - m, y1 - m), label="rw")
-    return (Scene.paper_rig(lighting=lighting, seed=seed, sensor_errors=errors,
-                            targets=[SimTarget(path)]), 60.0,
+    return (x0 + m, y0 + m + 100.0, x1 - m, y1 - m)
+
+
+def _random_walk(lighting: Lighting, seed: int, dev: Deviations) -> tuple[Scene, float, str]:
+    path = random_walk(seed, 60.0, _wander_bounds(), label="rw")
+    return (_scene(lighting, seed, dev, [_target(path, 50.0, dev)]), 60.0,
             "the paper's target random-walking inside the frame at 0.3 m/s")
 
 
-def _two_targets(lighting: Lighting, seed: int, errors: Errors) -> tuple[Scene, float, str]:
-    x0, y0, x1, y1 = frame_interior_mm()
-    m = 120.0
-    path = random_walk(seed, 60.0, (x0 + m, y0 + m + 100.0, x1 - m, y1 - m), label="rw")
-    second = SimTarget(Still(700.0, 750.0, None))
-    return (Scene.paper_rig(lighting=lighting, seed=seed, sensor_errors=errors,
-                            targets=[SimTarget(path), second]), 60.0,
+def _two_targets(lighting: Lighting, seed: int, dev: Deviations) -> tuple[Scene, float, str]:
+    path = random_walk(seed, 60.0, _wander_bounds(), label="rw")
+    second = _target(Still(700.0, 750.0, None), 50.0, dev)
+    return (_scene(lighting, seed, dev, [_target(path, 50.0, dev), second]), 60.0,
             "a random-walking target plus a second, unlabelled one standing at (700, 750)")
 
 
-_BUILDERS: dict[str, tuple[Lighting, Callable[[Lighting, int, Errors],
-                                               tuple[Scene, float, str]]]] = {
-    "paper-dark": ("dark", _paper),
-    "paper-room": ("room", _paper),
-    "walk": ("room", _walk),
-    "static": ("dark", _static),
-    "empty": ("dark", _empty),
-    "random-walk": ("dark", _random_walk),
-    "two-targets": ("dark", _two_targets),
+Builder = Callable[[Lighting, int, Deviations], tuple[Scene, float, str]]
+_BUILDERS: dict[str, tuple[Lighting, float, Builder]] = {
+    "paper-dark": ("dark", 50.0, _paper),
+    "paper-room": ("room", 50.0, _paper),
+    "walk": ("room", PERSON_RADIUS_MM, _walk),
+    "walk-legs": ("room", PERSON_RADIUS_MM, _walk_legs),
+    "static": ("dark", 50.0, _static),
+    "empty": ("dark", 50.0, _empty),
+    "random-walk": ("dark", 50.0, _random_walk),
+    "two-targets": ("dark", 50.0, _two_targets),
 }
 SCENARIOS: tuple[str, ...] = tuple(_BUILDERS)
 
 
 def sensor_errors_for(seed: int, sensor_ids: tuple[str, ...] = ("left", "right")) -> Errors:
     """Random mounting and ranging errors per sensor, drawn from ``seed`` (reproducible)."""
-    rng = np.random.default_rng([seed, 0xE770])
-    return {sid: SensorError.random(rng) for sid in sensor_ids}
+    return imperfect_deviations(seed, physics_preset(None), sensor_ids).sensor_errors
 
 
 def make_scenario(name: str, seed: int = 0, resolution: int = 16, ranging_hz: float = 15,
                   lighting: Lighting | None = None,
-                  target_order: TargetOrder = "strongest", imperfect: bool = False) -> Scenario:
+                  target_order: TargetOrder = "strongest", imperfect: bool = False, *,
+                  rig: str = "nominal", rig_seed: int | None = None,
+                  physics: Physics | str | None = None,
+                  extras: tuple[Extra, ...] = (),
+                  deviations: Deviations | None = None) -> Scenario:
     """Build a named scenario; ValueError naming the allowed values on bad input.
 
-    ``imperfect`` gives each sensor random mounting and range errors (see
-    :class:`drivers.sim.scene.SensorError`); the header keeps the nominal rig and ``meta``
-    records the true errors as ground truth (for checking calibration, never for tracking).
+    ``rig`` is the kind of deviations from the nominal rig (:mod:`drivers.sim.rigs`:
+    ``nominal``, ``imperfect``, ``random``) drawn from ``rig_seed`` (default: ``seed``),
+    ``physics`` the world's preset (default ``fitted``), ``extras`` extra people;
+    ``imperfect=True`` is ``rig="imperfect"``. ``deviations`` gives them directly instead.
+    The header rig (:meth:`Scenario.nominal_rig`) never shows them; ``meta["sim_truth"]``
+    records them as provenance (for checking calibration, never for tracking).
     """
     if name not in _BUILDERS:
         raise ValueError(f"unknown scenario {name!r}; choose one of {', '.join(SCENARIOS)}")
@@ -183,17 +249,20 @@ def make_scenario(name: str, seed: int = 0, resolution: int = 16, ranging_hz: fl
     if not low <= ranging_hz <= high:
         raise ValueError(f"ranging_hz {ranging_hz:g}: at resolution {resolution} the chip "
                          f"allows {low:g}-{high:g} Hz")
-    default_lighting, build = _BUILDERS[name]
+    default_lighting, nominal_radius, build = _BUILDERS[name]
     chosen = default_lighting if lighting is None else lighting
     if chosen not in LIGHTINGS:
         raise ValueError(f"lighting must be one of {', '.join(LIGHTINGS)}, got {chosen!r}")
-    errors = sensor_errors_for(seed) if imperfect else {}
-    scene, duration, description = build(chosen, seed, errors)
+    if deviations is None:
+        kind = "imperfect" if imperfect else rig
+        deviations = deviations_for(kind, seed if rig_seed is None else rig_seed, physics)
+    dev = deviations.with_extras(extras)
+    scene, duration, description = build(chosen, seed, dev)
     meta: dict[str, Any] = {
         "simulator": "drivers.sim", "scenario": name, "seed": seed, "lighting": chosen,
-        "target_order": target_order, "distance_model": scene.distance_model,
-        "description": description}
-    if errors:
-        meta["sensor_errors_truth"] = {sid: e.to_dict() for sid, e in errors.items()}
+        "target_order": target_order, "distance_model": "axial",
+        "description": description, "sim_truth": dev.to_meta()}
+    if dev.sensor_errors:
+        meta["sensor_errors_truth"] = {sid: e.to_dict() for sid, e in dev.sensor_errors.items()}
     return Scenario(name, scene, duration, resolution, float(ranging_hz), description,
-                    target_order, meta)
+                    target_order, meta, nominal_radius)

@@ -37,10 +37,13 @@ Scene (contracts.md frame: mm, origin at sensor ``left``'s optical centre, +x to
 * Room (``room=True``): walls at y = 2500 mm (beyond the open side), x = -1500 and
   x = baseline + 1500, ceiling 2400 mm above the floor, reflectance 0.5 (painted plaster:
   assumption). ``room=False`` leaves only the frame and the floor.
-* Targets: vertical cylinders standing on the floor, 1500 mm tall so they fill the vertical
-  field of view near the frame like the paper's fabric-covered tripod with a 10 cm foam
-  cylinder (radius 50 mm, reflectance 0.5 for fabric at 940 nm: assumption). A person is a
-  cylinder of radius 150 mm, reflectance 0.4. Motion comes from :mod:`drivers.sim.motion`.
+* Targets (:mod:`drivers.sim.targets`): vertical cylinders standing on the floor, 1500 mm
+  tall so they fill the vertical field of view near the frame like the paper's
+  fabric-covered tripod with a 10 cm foam cylinder (radius 50 mm, reflectance 0.5 for
+  fabric at 940 nm: assumption). A person is a cylinder of radius 150 mm, reflectance 0.4,
+  or (shape ``person``) two legs below a torso. A target's returns carry its range excess
+  (light scattered below the foam's or fabric's surface). Motion comes from
+  :mod:`drivers.sim.motion`.
 
 Sensor model
 ------------
@@ -81,14 +84,16 @@ Sensor model
   against N_b background: shot-noise limited timing). It grows with distance (SNR falls as
   1/r in the dark, faster under ambient) and with ambient light. The reported
   ``range_sigma_mm`` is exactly the Gaussian sigma applied to ``distance_mm``.
-* Reported distance: ``axial`` (default; ST: the distance is "the adjacent side", along the
+* Reported distance (the physics' ``distance_model``, or the scene's own): ``axial`` (ST:
+  the distance is "the adjacent side", along the
   optical axis, and a flat wall square to the sensor reads the same in every zone) is the
   peak's radial range times the zone's cosine factor: the cosine of the angle between the
   zone's centre ray and the axis, refined to ``sum(cos^3) / sum(cos^2)`` over the zone's
   sub-rays so that such a wall reads exactly its distance (the plain centre cosine would
   read it up to 0.5 % long at 4x4, a Jensen bias of averaging 1/cos over the zone; with one
-  sub-ray per zone the two are identical). ``radial`` reports the range itself. Rounded to
-  whole mm and clipped at 0 like the ULD's integer output.
+  sub-ray per zone the two are identical). ``radial`` reports the range itself;
+  ``axial-l5cx`` converts with the zone angles of the L5CX's 45 degree optics instead of
+  the real ones. Rounded to whole mm and clipped at 0 like the ULD's integer output.
 * Status codes (ULD user manual, vl53l7cx-protocol.md section 7): 5 valid; 9 when another
   detected peak lies within ``TARGET_SEPARATION_MM`` (600 mm: ST describes status 9 as "two
   targets within ~60 cm in one zone"; the reported distance is the chosen peak's own);
@@ -119,11 +124,17 @@ Sensor model
   probability ``DROP_PROBABILITY[lighting]`` and replaced by an outlier (status 5, distance
   uniform in 50-3000 mm, the reported sigma unchanged since the chip does not know) with
   probability ``OUTLIER_PROBABILITY[lighting]``. Both rates are assumptions.
-* Rig errors (``sensor_errors``, off by default; ``--imperfect`` on the command line): a
-  :class:`SensorError` per sensor shifts and turns the real pose away from the nominal one
-  in the header and adds a range offset and scale, as an uncalibrated, hand-mounted rig
-  would (sizes in :meth:`SensorError.random`: assumptions). Without them the tracking
-  knows the geometry exactly, which flatters it.
+* Free physics (:mod:`drivers.sim.physics`, ``physics``): the distance convention, the
+  field of view, the target's range excess, the noise over the reported sigma and the
+  ambient rates and bias are a :class:`~drivers.sim.physics.Physics`, by default the values
+  fitted to the paper's tables (``docs/validation.md``); ``physics="ideal"`` is the model
+  before the fit.
+* Rig errors (``sensor_errors``, off by default; ``--rig imperfect|random`` on the command
+  line, :mod:`drivers.sim.rigs`): a :class:`SensorError` per sensor shifts and turns the
+  real pose away from the nominal one in the header (upside down, a mirrored zone order),
+  adds a range offset and scale and a fixed per-zone bias, changes the field of view and
+  scales the noise above the reported sigma, as an uncalibrated, hand-mounted rig would.
+  Without them the tracking knows the geometry exactly, which flatters it.
 * Not modelled: the emitter's uneven illumination across the field of view, multipath,
   cover-glass crosstalk, temperature drift, wrap-around beyond the ambiguity range, motion
   blur within a frame, and the sensors seeing each other's bodies.
@@ -143,7 +154,14 @@ from typing import Any, Literal, NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from drivers.sim.motion import Still, Trajectory
+from drivers.sim.motion import Still
+from drivers.sim.physics import (
+    L5CX_FOV_DEG,
+    SIM_DISTANCE_MODELS,
+    Physics,
+    SimDistanceModel,
+    physics_preset,
+)
 from drivers.sim.raycast import (
     Box,
     Cylinder,
@@ -154,10 +172,16 @@ from drivers.sim.raycast import (
     cast_cylinders,
     cast_planes,
 )
+from drivers.sim.targets import (
+    PERSON_RADIUS_MM,
+    PERSON_REFLECTANCE,
+    TARGET_HEIGHT_MM,
+    TARGET_REFLECTANCE,
+    SimTarget,
+)
 from tracking.frames import TargetStatus, ZoneFrame
 from tracking.geometry import (
-    DISTANCE_MODELS,
-    DistanceModel,
+    FOV_DEG,
     Rig,
     SensorPose,
     grid_size,
@@ -186,6 +210,8 @@ PULSE_SIGMA_MM = 64.0
 SIGMA_FLOOR_MM = 1.5
 DARK_COUNT_KCPS = 0.3
 AMBIENT_KCPS: dict[str, float] = {"dark": 0.0, "room": 3.0, "sunlight": 200.0}
+"""The ambient rates before the fit (:data:`drivers.sim.physics.IDEAL`); a scene takes its
+rates from its :class:`~drivers.sim.physics.Physics`."""
 DROP_PROBABILITY: dict[str, float] = {"dark": 0.002, "room": 0.005, "sunlight": 0.02}
 OUTLIER_PROBABILITY: dict[str, float] = {"dark": 0.0005, "room": 0.002, "sunlight": 0.01}
 OUTLIER_RANGE_MM = (50.0, 3000.0)
@@ -204,20 +230,8 @@ ROOM_REFLECTANCE = 0.5
 ROOM_WALL_Y_MM = 2500.0
 ROOM_SIDE_MARGIN_MM = 1500.0
 ROOM_HEIGHT_MM = 2400.0
-TARGET_HEIGHT_MM = 1500.0
-TARGET_REFLECTANCE = 0.5
-PERSON_RADIUS_MM = 150.0
-PERSON_REFLECTANCE = 0.4
-
-
-@dataclass(frozen=True)
-class SimTarget:
-    """A vertical cylinder that moves along ``trajectory`` (positions are its axis)."""
-
-    trajectory: Trajectory
-    radius_mm: float = 50.0
-    reflectance: float = TARGET_REFLECTANCE
-    height_mm: float = TARGET_HEIGHT_MM
+__all__ = ["PERSON_RADIUS_MM", "PERSON_REFLECTANCE", "TARGET_HEIGHT_MM", "TARGET_REFLECTANCE",
+           "Scene", "SensorError", "SimTarget"]
 
 
 @dataclass(frozen=True)
@@ -225,9 +239,20 @@ class SensorError:
     """How a simulated sensor differs from its nominal pose and range (what the header says).
 
     The rays are cast from the perturbed pose and the reported distance is
-    ``distance * range_scale + range_offset_mm`` before noise, so a recording made with
-    errors carries its nominal rig in the header and gives ``tof-tracker calibrate``
-    something real to find.
+    ``distance * range_scale + range_offset_mm`` (+ the zone's fixed bias) before noise, so
+    a recording made with errors carries its nominal rig in the header and gives
+    ``tof-tracker calibrate`` something real to find. Beyond the pose and range:
+
+    * ``roll_deg`` 180 is a sensor mounted upside down; +-45 a bracket that turns one of the
+      zone grid's diagonals level.
+    * ``mirrored``: the zone grid's columns are reversed against the nominal order (a module
+      seen through the other side, or a zone order the driver has wrong).
+    * ``fov_deg``: the field of view this module really splits into zones (None: the scene's
+      physics, 60 by default).
+    * ``zone_bias_mm``: the spread (1 sigma) of a fixed per-zone range bias, drawn once per
+      resolution from ``zone_bias_seed`` (a module's uneven offset calibration).
+    * ``noise_scale``: the applied range noise over the reported ``range_sigma_mm``, on top
+      of the physics' own scale (a chip more optimistic about itself than it should be).
     """
 
     yaw_deg: float = 0.0
@@ -237,16 +262,41 @@ class SensorError:
     y_mm: float = 0.0
     range_offset_mm: float = 0.0
     range_scale: float = 1.0
+    z_mm: float = 0.0
+    mirrored: bool = False
+    fov_deg: float | None = None
+    zone_bias_mm: float = 0.0
+    zone_bias_seed: int = 0
+    noise_scale: float = 1.0
+
+    def __post_init__(self) -> None:
+        if self.fov_deg is not None and not 20.0 <= self.fov_deg <= 90.0:
+            raise ValueError(f"fov_deg must be between 20 and 90, got {self.fov_deg}")
+        if self.zone_bias_mm < 0 or not self.noise_scale > 0 or not self.range_scale > 0:
+            raise ValueError("zone_bias_mm must be >= 0, noise_scale and range_scale > 0; got "
+                             f"{self.zone_bias_mm}, {self.noise_scale}, {self.range_scale}")
 
     def apply(self, pose: SensorPose) -> SensorPose:
         """The sensor's real pose given its nominal one."""
         return dataclasses.replace(
             pose, x_mm=pose.x_mm + self.x_mm, y_mm=pose.y_mm + self.y_mm,
+            z_mm=pose.z_mm + self.z_mm,
             yaw_deg=pose.yaw_deg + self.yaw_deg, pitch_deg=pose.pitch_deg + self.pitch_deg,
             roll_deg=pose.roll_deg + self.roll_deg)
 
-    def to_dict(self) -> dict[str, float]:
-        return {k: round(float(v), 4) for k, v in dataclasses.asdict(self).items()}
+    def zone_bias(self, resolution: int) -> FloatArray:
+        """The fixed per-zone range bias (mm) at this resolution, chip order."""
+        if self.zone_bias_mm == 0:
+            return np.zeros(resolution)
+        rng = np.random.default_rng([self.zone_bias_seed, resolution, 0xB1A5])
+        return self.zone_bias_mm * rng.standard_normal(resolution)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data (for a recording's ``meta``: provenance, never read by the tracking)."""
+        out: dict[str, Any] = {}
+        for k, v in dataclasses.asdict(self).items():
+            out[k] = v if isinstance(v, bool | int) or v is None else round(float(v), 4)
+        return out
 
     @classmethod
     def random(cls, rng: np.random.Generator) -> SensorError:
@@ -265,9 +315,15 @@ class _ZoneGeometry:
 
     rays: RayBundle  # Z * S unit sub-rays from the optical centre, world frame
     static: Hits
-    axial_factor: FloatArray  # (Z,) radial -> axial factor per zone
+    factor: FloatArray  # (Z,) radial range -> reported distance, per the convention
     n_subrays: int
+    zone_bias: FloatArray  # (Z,) fixed per-zone range bias (mm)
+    noise_scale: float  # applied noise over reported sigma
     static_peaks: dict[str, _Peaks] = field(default_factory=dict)  # per target order
+
+
+def _unit(rays: FloatArray) -> FloatArray:
+    return rays / np.linalg.norm(rays, axis=-1, keepdims=True)
 
 
 def frame_boxes(baseline_mm: float, mount_height_mm: float) -> list[Box]:
@@ -312,12 +368,17 @@ class Scene:
     noise: bool = True
     failures: bool = True
     mount_height_mm: float = MOUNT_HEIGHT_MM
-    distance_model: DistanceModel = "axial"
+    distance_model: SimDistanceModel | None = None
+    """The chip's distance convention; None takes the physics' (``physics.distance_model``)."""
     subrays_per_axis: dict[int, int] = field(default_factory=lambda: dict(SUBRAYS_PER_AXIS))
     sensor_errors: dict[str, SensorError] = field(default_factory=dict)
+    physics: Physics = field(default_factory=lambda: physics_preset(None))
+    """The free physics (:mod:`drivers.sim.physics`); the default is the ``fitted`` preset."""
     _cache: dict[tuple[str, int], _ZoneGeometry] = field(default_factory=dict, repr=False)
 
     def __post_init__(self) -> None:
+        if isinstance(self.physics, str):  # a preset name is accepted as a convenience
+            self.physics = physics_preset(self.physics)
         unknown = set(self.sensor_errors) - set(self.sensor_ids)
         if unknown:
             raise ValueError(f"sensor_errors for unknown sensors {sorted(unknown)}; "
@@ -327,8 +388,8 @@ class Scene:
         if self.lighting not in LIGHTINGS:
             raise ValueError(f"lighting must be one of {', '.join(LIGHTINGS)}, "
                              f"got {self.lighting!r}")
-        if self.distance_model not in DISTANCE_MODELS:
-            raise ValueError(f"distance_model must be 'axial' or 'radial', "
+        if self.convention not in SIM_DISTANCE_MODELS:
+            raise ValueError(f"distance_model must be one of {', '.join(SIM_DISTANCE_MODELS)}, "
                              f"got {self.distance_model!r}")
 
     @classmethod
@@ -345,15 +406,25 @@ class Scene:
         room: bool = True,
         failures: bool = True,
         mount_height_mm: float = MOUNT_HEIGHT_MM,
-        distance_model: DistanceModel = "axial",
+        distance_model: SimDistanceModel | None = None,
         sensor_errors: dict[str, SensorError] | None = None,
+        physics: Physics | str | None = None,
+        rolls_deg: tuple[float, float] = (0.0, 0.0),
     ) -> Scene:
         """The paper's frame, floor (and room) with an optional static cylinder target.
 
         ``targets`` replaces the static target with moving ones (see :mod:`drivers.sim.motion`).
+        ``physics`` is a preset name or a :class:`Physics` (default ``fitted``);
+        ``distance_model`` overrides its distance convention. ``rolls_deg`` are the sensors'
+        nominal rolls (part of the rig, so of a recording's header: the paper's brackets,
+        see :mod:`drivers.sim.scenarios`); ``sensor_errors`` are what the header is not told.
+        The nominal rig keeps the configuration's ``axial`` distance model whatever the
+        physics.
         """
-        rig = Rig.paper(baseline_mm=baseline_mm, target_radius_mm=target_radius_mm,
-                        distance_model=distance_model)
+        base = Rig.paper(baseline_mm=baseline_mm, target_radius_mm=target_radius_mm)
+        rig = dataclasses.replace(base, sensors=tuple(
+            dataclasses.replace(pose, roll_deg=float(roll))
+            for pose, roll in zip(base.sensors, rolls_deg, strict=True)))
         floor_z = -mount_height_mm
         planes = [Plane((0.0, 0.0, 1.0), floor_z, FLOOR_REFLECTANCE, "floor")]
         if room:
@@ -371,7 +442,13 @@ class Scene:
         return cls(rig=rig, planes=planes, boxes=frame_boxes(baseline_mm, mount_height_mm),
                    targets=list(targets), lighting=lighting, seed=seed, noise=noise,
                    failures=failures, mount_height_mm=mount_height_mm,
-                   distance_model=distance_model, sensor_errors=dict(sensor_errors or {}))
+                   distance_model=distance_model, sensor_errors=dict(sensor_errors or {}),
+                   physics=physics_preset(physics))
+
+    @property
+    def convention(self) -> SimDistanceModel:
+        """The distance convention the simulated chips use (this scene's or its physics')."""
+        return self.distance_model or self.physics.distance_model
 
     @property
     def sensor_ids(self) -> tuple[str, ...]:
@@ -393,15 +470,11 @@ class Scene:
         return (where[0], where[1], where[2])
 
     def cylinders(self, t_s: float) -> list[Cylinder]:
-        """The targets present at ``t_s`` as cylinders standing on the floor."""
-        out = []
-        for target in self.targets:
-            where = target.trajectory.at(t_s)
-            if where is None:
-                continue
-            out.append(Cylinder(where[1], where[2], target.radius_mm, -self.mount_height_mm,
-                                -self.mount_height_mm + target.height_mm, target.reflectance))
-        return out
+        """The targets present at ``t_s`` as cylinders standing on the floor (a person is
+        three: two legs and a torso)."""
+        floor = -self.mount_height_mm
+        excess = self.physics.target_excess_mm
+        return [c for target in self.targets for c in target.cylinders(t_s, floor, excess)]
 
     def _geometry(self, sensor_id: str, resolution: int) -> _ZoneGeometry:
         key = (sensor_id, resolution)
@@ -409,10 +482,15 @@ class Scene:
         if cached is not None:
             return cached
         pose = self.true_pose(sensor_id)
+        error = self.sensor_errors.get(sensor_id) or SensorError()
         per_axis = self.subrays_per_axis[resolution]
-        az, el = subray_angles_deg(resolution, per_axis)  # (Z, S)
-        local = local_axial_rays(az, el)
-        local /= np.linalg.norm(local, axis=-1, keepdims=True)
+        az0, el0 = subray_angles_deg(resolution, per_axis)  # (Z, S), the nominal 60 deg
+        fov = self.physics.fov_deg if error.fov_deg is None else error.fov_deg
+        # Zones split the field of view uniformly, so another FoV scales every angle.
+        az, el = az0 * (fov / FOV_DEG), el0 * (fov / FOV_DEG)
+        if error.mirrored:
+            az = -az
+        local = _unit(local_axial_rays(az, el))
         dirs = (local @ pose.rotation().T).reshape(-1, 3)
         origin = pose.position_mm
         static = cast_planes(origin, dirs, self.planes).nearest(
@@ -422,9 +500,18 @@ class Scene:
         # sub-ray at angle g has r = D / cos g and signal ~ cos g * cos^2 g / D^2, so the
         # peak's weighted mean range is D * sum(cos^2) / sum(cos^3); the factor inverts it.
         # With one sub-ray per zone it is exactly the zone-centre cosine.
-        cos_g = local[..., 0]  # forward component of the unit sub-ray = cos(angle to axis)
-        axial = np.sum(cos_g**3, axis=1) / np.sum(cos_g**2, axis=1)
-        geo = _ZoneGeometry(RayBundle.of(origin, dirs), static, axial, per_axis * per_axis)
+        # ``axial-l5cx`` converts with the angles the L5CX's optics would give these zones.
+        convention = self.convention
+        if convention == "radial":
+            factor = np.ones(resolution)
+        else:
+            angles = local if convention == "axial" else _unit(local_axial_rays(
+                az0 * (L5CX_FOV_DEG / FOV_DEG), el0 * (L5CX_FOV_DEG / FOV_DEG)))
+            cos_g = angles[..., 0]  # forward part of the unit sub-ray = cos(angle to axis)
+            factor = np.sum(cos_g**3, axis=1) / np.sum(cos_g**2, axis=1)
+        geo = _ZoneGeometry(RayBundle.of(origin, dirs), static, factor, per_axis * per_axis,
+                            error.zone_bias(resolution),
+                            error.noise_scale * self.physics.noise_scale)
         self._cache[key] = geo
         return geo
 
@@ -443,7 +530,8 @@ class Scene:
         geo = self._geometry(sensor_id, resolution)
         peaks = geo.static_peaks.get(target_order)
         if peaks is None:  # the static scene's peaks never change: computed once
-            peaks = _peaks(geo.static, geo.n_subrays, resolution, self.lighting, target_order)
+            peaks = _peaks(geo.static, geo.n_subrays, resolution, self.ambient_kcps,
+                           target_order)
             geo.static_peaks[target_order] = peaks
         cylinders = self.cylinders(t_s)
         if cylinders:
@@ -455,8 +543,13 @@ class Scene:
                 rays = np.repeat(zones, geo.n_subrays)
                 sub = geo.static.subset(rays).nearest(moving.subset(rays))
                 peaks = peaks.overlay(zones, _peaks(sub, geo.n_subrays, resolution,
-                                                    self.lighting, target_order))
+                                                    self.ambient_kcps, target_order))
         return _render(self, geo, peaks, sensor_id, resolution, t_s, seq)
+
+    @property
+    def ambient_kcps(self) -> float:
+        """This scene's ambient rate at reflectance 0.5 (kcps/SPAD), from its physics."""
+        return float(self.physics.ambient_kcps[self.lighting])
 
     def max_range_mm(self, resolution: int, reflectance: float = REF_REFLECTANCE) -> float:
         """Radial range to which a target filling a zone at normal incidence is still valid.
@@ -465,7 +558,7 @@ class Scene:
         to state the model's range limits per lighting preset.
         """
         counts = COUNTS_PER_KCPS[resolution]
-        n_b = (DARK_COUNT_KCPS + AMBIENT_KCPS[self.lighting] * reflectance / 0.5) * counts
+        n_b = (DARK_COUNT_KCPS + self.ambient_kcps * reflectance / 0.5) * counts
         k = SNR_VALID**2
         n_s = (k + math.sqrt(k * k + 4 * k * n_b)) / 2.0
         signal = n_s / counts
@@ -492,12 +585,12 @@ class _Peaks(NamedTuple):
         return _Peaks(*out)
 
 
-def _peaks(hits: Hits, s_count: int, resolution: int, lighting: str,
+def _peaks(hits: Hits, s_count: int, resolution: int, ambient_kcps: float,
            target_order: TargetOrder) -> _Peaks:
     """Histogram peaks, detection and target choice for the zones whose sub-ray hits these
     are (``hits`` holds ``zones * s_count`` rays, zone-major)."""
     z_count = hits.range_mm.shape[0] // s_count
-    rng_mm = hits.range_mm.reshape(z_count, s_count)
+    rng_mm = hits.optical_range_mm.reshape(z_count, s_count)
     found = np.isfinite(rng_mm)
     safe_r = np.where(found, rng_mm, 1.0)
     refl = hits.reflectance.reshape(z_count, s_count)
@@ -505,7 +598,7 @@ def _peaks(hits: Hits, s_count: int, resolution: int, lighting: str,
                    * hits.cos_incidence.reshape(z_count, s_count)
                    * (1000.0 / safe_r) ** 2 / s_count, 0.0)
     seen_refl = np.where(found, refl, 0.5).mean(axis=1)
-    ambient = DARK_COUNT_KCPS + AMBIENT_KCPS[lighting] * seen_refl / 0.5  # (Z,)
+    ambient = DARK_COUNT_KCPS + ambient_kcps * seen_refl / 0.5  # (Z,)
 
     # Histogram peaks: sort returns by range, split where consecutive ranges differ by more
     # than the pulse-merge distance, then sum signal and signal*range per peak.
@@ -553,11 +646,13 @@ def _render(scene: Scene, geo: _ZoneGeometry, peaks: _Peaks, sensor_id: str, res
     z_count = resolution
     r_chosen, s_chosen, snr_chosen, any_detected, merged, ambient = peaks
     counts = COUNTS_PER_KCPS[resolution]
-    factor = geo.axial_factor if scene.distance_model == "axial" else np.ones(z_count)
+    factor = geo.factor
     error = scene.sensor_errors.get(sensor_id)
     scale, offset = (1.0, 0.0) if error is None else (error.range_scale, error.range_offset_mm)
     sigma_mm = np.sqrt(SIGMA_FLOOR_MM**2 + (PULSE_SIGMA_MM / snr_chosen) ** 2) * factor
-    distance = r_chosen * factor * scale + offset
+    distance = r_chosen * factor * scale + offset + geo.zone_bias
+    if scene.physics.ambient_bias_mm_per_kcps:
+        distance = distance + scene.physics.ambient_bias_mm_per_kcps * (ambient - DARK_COUNT_KCPS)
     status = np.where(snr_chosen >= SNR_VALID,
                       np.where(merged, TargetStatus.VALID_MERGED_PULSE, TargetStatus.VALID),
                       TargetStatus.SIGMA_FAIL).astype(np.uint8)
@@ -567,7 +662,7 @@ def _render(scene: Scene, geo: _ZoneGeometry, peaks: _Peaks, sensor_id: str, res
 
     if scene.noise:
         rng = scene._rng(sensor_id, resolution, t_s)
-        distance = distance + sigma_mm * rng.standard_normal(z_count)
+        distance = distance + geo.noise_scale * sigma_mm * rng.standard_normal(z_count)
         signal_out = np.maximum(rng.normal(s_chosen * counts, np.sqrt(s_chosen * counts)), 0.0
                                 ) / counts
         ambient_out = np.maximum(rng.normal(ambient * counts, np.sqrt(ambient * counts)), 0.0

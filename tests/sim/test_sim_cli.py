@@ -121,7 +121,7 @@ def test_record_names_a_missing_firmware_and_writes_nothing(tmp_path, capsys):
 def test_record_refuses_sim_options_without_sim(tmp_path, capsys):
     assert main(["record", str(tmp_path / "r.jsonl"), "--seconds", "1", "--lighting",
                  "room"]) == 2
-    assert "--lighting, --seed and --imperfect only apply with --sim" in capsys.readouterr().err
+    assert "--lighting, --seed and --imperfect (or --rig" in capsys.readouterr().err
 
 
 def test_simulate_imperfect_keeps_the_nominal_rig_and_records_the_truth(tmp_path):

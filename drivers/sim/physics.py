@@ -1,0 +1,98 @@
+"""The simulator's free physics: what no datasheet fixes and the paper's tables constrain.
+
+Everything else in :mod:`drivers.sim.scene` is a stated assumption of a plausible chip;
+the values here are the ones the fit to the paper's real measurements (Tables 1 and 2,
+``tof-tracker validate``, ``docs/validation.md``) speaks to. A :class:`Physics` is part of a
+:class:`~drivers.sim.scene.Scene`, never of a recording's header: the header carries the
+nominal rig a user would configure, and no estimator is told what the physics was.
+
+Presets (:data:`PRESETS`):
+
+* ``fitted`` (the default): the values the fit selected, see ``docs/validation.md`` for the
+  residuals behind each one.
+* ``ideal``: the simulator before the fit, the physics the ``best`` estimator's forward
+  model assumes (axial distance, 60 degree field of view, no range excess, noise exactly
+  the reported sigma). Tests that check an estimator's own arithmetic ask for it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+SimDistanceModel = Literal["axial", "radial", "axial-l5cx"]
+"""How the chip turns a peak's radial range into ``distance_mm``.
+
+``axial``: along the optical axis with the chip's own zone angles (ST's documented
+behaviour); ``radial``: the range itself; ``axial-l5cx``: along the axis, but with the
+zone angles of the VL53L5CX (45 degree square field of view), as firmware written for that
+chip would convert on the VL53L7CX's wider optics (the paper's program uploaded the L5CX
+firmware, ``vl53l7cx-protocol.md`` section 3).
+"""
+SIM_DISTANCE_MODELS: tuple[SimDistanceModel, ...] = ("axial", "radial", "axial-l5cx")
+L5CX_FOV_DEG = 45.0
+"""The VL53L5CX's square field of view (ST: 63 degrees diagonal)."""
+
+
+@dataclass(frozen=True)
+class Physics:
+    """The free physics of one simulated world (module doc); all sensors share it."""
+
+    name: str = "custom"
+    distance_model: SimDistanceModel = "axial"
+    fov_deg: float = 60.0
+    """The square field of view the zones really split (the header's rig assumes 60)."""
+    target_excess_mm: float = 0.0
+    """Range read beyond a target's surface (foam/fabric sub-surface scattering)."""
+    noise_scale: float = 1.0
+    """Applied range noise over the chip's reported ``range_sigma_mm``."""
+    ambient_kcps: Mapping[str, float] = field(default_factory=lambda: {
+        "dark": 0.0, "room": 3.0, "sunlight": 200.0})
+    """Ambient rate per lighting preset, kcps/SPAD at reflectance 0.5."""
+    ambient_bias_mm_per_kcps: float = 0.0
+    """Range bias per kcps/SPAD of a zone's ambient rate (SPAD pile-up and imperfect
+    ambient subtraction shift a weak peak); positive reads long."""
+
+    def __post_init__(self) -> None:
+        if self.distance_model not in SIM_DISTANCE_MODELS:
+            raise ValueError(f"distance_model must be one of {', '.join(SIM_DISTANCE_MODELS)},"
+                             f" got {self.distance_model!r}")
+        if not 20.0 <= self.fov_deg <= 90.0:
+            raise ValueError(f"fov_deg must be between 20 and 90, got {self.fov_deg}")
+        if not self.noise_scale > 0:
+            raise ValueError(f"noise_scale must be positive, got {self.noise_scale}")
+        missing = {"dark", "room", "sunlight"} - set(self.ambient_kcps)
+        if missing:
+            raise ValueError(f"ambient_kcps needs a rate for {', '.join(sorted(missing))}")
+
+    def replace(self, **changes: Any) -> Physics:
+        """A copy with some fields changed (named ``custom`` unless a name is given)."""
+        changes.setdefault("name", "custom")
+        return dataclasses.replace(self, **changes)
+
+    def to_dict(self) -> dict[str, Any]:
+        """Plain data for a recording's ``meta`` (provenance only; nothing reads it back)."""
+        out = dataclasses.asdict(self)
+        out["ambient_kcps"] = dict(self.ambient_kcps)
+        return out
+
+
+IDEAL = Physics(name="ideal")
+FITTED = Physics(name="fitted")
+PRESETS: dict[str, Physics] = {"fitted": FITTED, "ideal": IDEAL}
+DEFAULT = FITTED
+
+
+def physics_preset(value: str | Physics | None) -> Physics:
+    """A preset by name (``None``: the default), or a :class:`Physics` as it is."""
+    if value is None:
+        return DEFAULT
+    if isinstance(value, Physics):
+        return value
+    try:
+        return PRESETS[value]
+    except KeyError:
+        raise ValueError(f"unknown physics {value!r}; choose one of "
+                         f"{', '.join(PRESETS)}") from None
