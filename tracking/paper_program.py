@@ -110,6 +110,42 @@ def triangulate(a_mm: int, b_mm: int) -> tuple[int, int, bool]:
     return int(a_mm * math.cos(theta)), int(a_mm * math.sin(theta)), clamped == cos_theta
 
 
+def program_minima(one: NDArray[np.int64], two: NDArray[np.int64]
+                   ) -> tuple[NDArray[np.int64], NDArray[np.int64]]:
+    """A and B from 4x4 distances of sensor one and two, shape (..., 16) each (quirks 2-4)."""
+    a = np.min(one[..., list(ANTI_DIAGONAL)], axis=-1)
+    b = np.minimum(one[..., BORROWED_ZONE], np.min(two[..., list(ANTI_DIAGONAL[1:])], axis=-1))
+    return a, b
+
+
+def triangulate_many(a_mm: NDArray[np.int64], b_mm: NDArray[np.int64]
+                     ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_],
+                                NDArray[np.bool_]]:
+    """:func:`triangulate` for arrays: x, y (whole mm), no-clamp flags, and validity (A > 0).
+
+    The cosine is computed in whole arrays; the angle's functions go through ``math`` value
+    by value, since numpy's vectorised cos and sin can differ from the C library's in the
+    last bit, which truncation turns into a millimetre. Where A = 0 the program would have
+    stopped; x and y are NaN there.
+    """
+    a = np.asarray(a_mm, dtype=np.float64)
+    b = np.asarray(b_mm, dtype=np.float64)
+    valid = a != 0
+    c = float(BASELINE_MM)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cos_theta = (a * a + c * c - b * b) / (2.0 * a * c)
+    clamped = np.clip(cos_theta, -1.0, 1.0)
+    x = np.full(a.shape, np.nan)
+    y = np.full(a.shape, np.nan)
+    for i in np.ndindex(a.shape):
+        if not valid[i]:
+            continue
+        theta = math.acos(float(clamped[i]))
+        x[i] = int(a[i] * math.cos(theta))
+        y[i] = int(a[i] * math.sin(theta))
+    return x, y, valid & (clamped == cos_theta), valid
+
+
 class PaperProgram:
     """The program's loop body per frame pair; remembers sensor two's last frame (quirk 9)."""
 
@@ -139,18 +175,16 @@ class PaperProgram:
                  ((self.one, frame_one), (self.two, frame_two))}
         if frame_one is None or frame_two is None:
             return TrackResult.no_target(t_s, NAME, zones, degraded=True)
-        one = rebin_to_4x4(frame_one)
-        two = rebin_to_4x4(frame_two)
-        a = int(min(one[k] for k in ANTI_DIAGONAL))
-        b = int(min(one[BORROWED_ZONE], *(two[k] for k in ANTI_DIAGONAL[1:])))
-        if a == 0:
+        a, b = program_minima(rebin_to_4x4(frame_one), rebin_to_4x4(frame_two))
+        xs, ys, oks, valid = triangulate_many(a, b)
+        if not valid:
             return TrackResult.no_target(t_s, NAME, zones, flags=("division_by_zero",))
-        x, y, ok = triangulate(a, b)
+        x, y, ok = float(xs), float(ys), bool(oks)
         if not ok:
             flags.append("no_triangle")
-        return TrackResult(t_s=t_s, estimator=NAME, valid=True, x_mm=float(x), y_mm=float(y),
-                           raw_x_mm=float(x), raw_y_mm=float(y), quality=1.0 if ok else 0.0,
-                           flags=tuple(flags), zones=zones)
+        return TrackResult(t_s=t_s, estimator=NAME, valid=True, x_mm=x, y_mm=y, raw_x_mm=x,
+                           raw_y_mm=y, quality=1.0 if ok else 0.0, flags=tuple(flags),
+                           zones=zones)
 
     def _explain(self, sensor_id: str, frame: ZoneFrame | None) -> ZoneExplanation:
         """Zones read (``used``) and never read (``unused``); all ``missing`` without a frame.

@@ -51,9 +51,15 @@ class Physics:
     ambient_kcps: Mapping[str, float] = field(default_factory=lambda: {
         "dark": 0.0, "room": 3.0, "sunlight": 200.0})
     """Ambient rate per lighting preset, kcps/SPAD at reflectance 0.5."""
-    ambient_bias_mm_per_kcps: float = 0.0
-    """Range bias per kcps/SPAD of a zone's ambient rate (SPAD pile-up and imperfect
-    ambient subtraction shift a weak peak); positive reads long."""
+    zone_blur_deg: float = 0.0
+    """Gaussian blur (1 sigma, degrees) of every zone's edges: the receiver optics' point
+    spread, which lets neighbouring zones share what lies near their common edge."""
+    sigma_bias: float = 0.0
+    """Weak returns read long: every reading is biased by this many times its zone's range
+    sigma (a pulse with a scattering tail, located less well the fewer photons it has;
+    ambient light raises the sigma, so the bias too)."""
+    range_scale: float = 1.0
+    """Every reading times this (a timing calibration that is not the chip's own)."""
 
     def __post_init__(self) -> None:
         if self.distance_model not in SIM_DISTANCE_MODELS:
@@ -61,8 +67,11 @@ class Physics:
                              f" got {self.distance_model!r}")
         if not 20.0 <= self.fov_deg <= 90.0:
             raise ValueError(f"fov_deg must be between 20 and 90, got {self.fov_deg}")
-        if not self.noise_scale > 0:
-            raise ValueError(f"noise_scale must be positive, got {self.noise_scale}")
+        if not 0.0 <= self.zone_blur_deg <= 5.0:
+            raise ValueError(f"zone_blur_deg must be between 0 and 5, got {self.zone_blur_deg}")
+        if not self.noise_scale > 0 or not 0.8 <= self.range_scale <= 1.2:
+            raise ValueError(f"noise_scale must be positive and range_scale within 0.8-1.2, "
+                             f"got {self.noise_scale}, {self.range_scale}")
         missing = {"dark", "room", "sunlight"} - set(self.ambient_kcps)
         if missing:
             raise ValueError(f"ambient_kcps needs a rate for {', '.join(sorted(missing))}")

@@ -317,9 +317,42 @@ class _ZoneGeometry:
     static: Hits
     factor: FloatArray  # (Z,) radial range -> reported distance, per the convention
     n_subrays: int
+    weights: FloatArray  # (S,) each sub-ray's share of its zone's response (sum 1)
     zone_bias: FloatArray  # (Z,) fixed per-zone range bias (mm)
     noise_scale: float  # applied noise over reported sigma
     static_peaks: dict[str, _Peaks] = field(default_factory=dict)  # per target order
+
+
+def _blurred_subrays(resolution: int, per_axis: int, blur_deg: float
+                     ) -> tuple[FloatArray, FloatArray, FloatArray]:
+    """Sub-ray azimuths and elevations (Z, S) and their weights (S,) for zones whose edges
+    are blurred by a Gaussian of ``blur_deg`` (the receiver optics' point spread).
+
+    Without blur: ``per_axis**2`` sub-rays tiling each zone, equal weights. With blur the
+    grid of the same spacing extends ``2 * blur_deg`` beyond each edge, and a sub-ray at
+    offset ``(a, e)`` from the zone centre weighs ``p(a) p(e)``, ``p(a)`` the chance that a
+    ray at ``a`` lands inside the zone's ``[-h, h]`` after the blur:
+    ``Phi((a + h) / blur) - Phi((a - h) / blur)``. Weights sum to 1 per zone, so a uniform
+    scene still returns the same total signal; neighbouring zones now share sub-rays.
+    """
+    az, el = subray_angles_deg(resolution, per_axis)
+    s_count = per_axis * per_axis
+    if blur_deg <= 0:
+        return az, el, np.full(s_count, 1.0 / s_count)
+    pitch = FOV_DEG / grid_size(resolution)
+    spacing = pitch / per_axis
+    margin = math.ceil(2.0 * blur_deg / spacing)
+    offsets = (np.arange(-margin, per_axis + margin) + 0.5) * spacing - pitch / 2.0
+    half = pitch / 2.0
+    erf = np.vectorize(math.erf)
+    inside = 0.5 * (erf((offsets + half) / (blur_deg * math.sqrt(2.0)))
+                    - erf((offsets - half) / (blur_deg * math.sqrt(2.0))))
+    d_az, d_el = np.meshgrid(offsets, offsets, indexing="xy")
+    w_az, w_el = np.meshgrid(inside, inside, indexing="xy")
+    weights = (w_az * w_el).ravel()
+    centre_az, centre_el = az.mean(axis=1), el.mean(axis=1)
+    return (centre_az[:, None] + d_az.ravel()[None, :],
+            centre_el[:, None] + d_el.ravel()[None, :], weights / weights.sum())
 
 
 def _unit(rays: FloatArray) -> FloatArray:
@@ -484,7 +517,7 @@ class Scene:
         pose = self.true_pose(sensor_id)
         error = self.sensor_errors.get(sensor_id) or SensorError()
         per_axis = self.subrays_per_axis[resolution]
-        az0, el0 = subray_angles_deg(resolution, per_axis)  # (Z, S), the nominal 60 deg
+        az0, el0, weights = _blurred_subrays(resolution, per_axis, self.physics.zone_blur_deg)
         fov = self.physics.fov_deg if error.fov_deg is None else error.fov_deg
         # Zones split the field of view uniformly, so another FoV scales every angle.
         az, el = az0 * (fov / FOV_DEG), el0 * (fov / FOV_DEG)
@@ -508,8 +541,8 @@ class Scene:
             angles = local if convention == "axial" else _unit(local_axial_rays(
                 az0 * (L5CX_FOV_DEG / FOV_DEG), el0 * (L5CX_FOV_DEG / FOV_DEG)))
             cos_g = angles[..., 0]  # forward part of the unit sub-ray = cos(angle to axis)
-            factor = np.sum(cos_g**3, axis=1) / np.sum(cos_g**2, axis=1)
-        geo = _ZoneGeometry(RayBundle.of(origin, dirs), static, factor, per_axis * per_axis,
+            factor = np.sum(weights * cos_g**3, axis=1) / np.sum(weights * cos_g**2, axis=1)
+        geo = _ZoneGeometry(RayBundle.of(origin, dirs), static, factor, weights.size, weights,
                             error.zone_bias(resolution),
                             error.noise_scale * self.physics.noise_scale)
         self._cache[key] = geo
@@ -530,7 +563,7 @@ class Scene:
         geo = self._geometry(sensor_id, resolution)
         peaks = geo.static_peaks.get(target_order)
         if peaks is None:  # the static scene's peaks never change: computed once
-            peaks = _peaks(geo.static, geo.n_subrays, resolution, self.ambient_kcps,
+            peaks = _peaks(geo.static, geo.weights, resolution, self.ambient_kcps,
                            target_order)
             geo.static_peaks[target_order] = peaks
         cylinders = self.cylinders(t_s)
@@ -542,7 +575,7 @@ class Scene:
             if zones.any():
                 rays = np.repeat(zones, geo.n_subrays)
                 sub = geo.static.subset(rays).nearest(moving.subset(rays))
-                peaks = peaks.overlay(zones, _peaks(sub, geo.n_subrays, resolution,
+                peaks = peaks.overlay(zones, _peaks(sub, geo.weights, resolution,
                                                     self.ambient_kcps, target_order))
         return _render(self, geo, peaks, sensor_id, resolution, t_s, seq)
 
@@ -585,19 +618,21 @@ class _Peaks(NamedTuple):
         return _Peaks(*out)
 
 
-def _peaks(hits: Hits, s_count: int, resolution: int, ambient_kcps: float,
+def _peaks(hits: Hits, weights: FloatArray, resolution: int, ambient_kcps: float,
            target_order: TargetOrder) -> _Peaks:
     """Histogram peaks, detection and target choice for the zones whose sub-ray hits these
-    are (``hits`` holds ``zones * s_count`` rays, zone-major)."""
+    are (``hits`` holds ``zones * s_count`` rays, zone-major; ``weights`` (S,) is each
+    sub-ray's share of its zone's response)."""
+    s_count = weights.size
     z_count = hits.range_mm.shape[0] // s_count
-    rng_mm = hits.optical_range_mm.reshape(z_count, s_count)
+    rng_mm = hits.optical_range_mm.reshape(z_count, s_count)  # what the pulse's delay says
     found = np.isfinite(rng_mm)
-    safe_r = np.where(found, rng_mm, 1.0)
+    safe_r = np.where(found, hits.range_mm.reshape(z_count, s_count), 1.0)  # 1/r^2: geometric
     refl = hits.reflectance.reshape(z_count, s_count)
     sig = np.where(found, SIGNAL_REF_KCPS * (refl / REF_REFLECTANCE)
                    * hits.cos_incidence.reshape(z_count, s_count)
-                   * (1000.0 / safe_r) ** 2 / s_count, 0.0)
-    seen_refl = np.where(found, refl, 0.5).mean(axis=1)
+                   * (1000.0 / safe_r) ** 2 * weights, 0.0)
+    seen_refl = np.where(found, refl, 0.5) @ weights
     ambient = DARK_COUNT_KCPS + ambient_kcps * seen_refl / 0.5  # (Z,)
 
     # Histogram peaks: sort returns by range, split where consecutive ranges differ by more
@@ -650,9 +685,9 @@ def _render(scene: Scene, geo: _ZoneGeometry, peaks: _Peaks, sensor_id: str, res
     error = scene.sensor_errors.get(sensor_id)
     scale, offset = (1.0, 0.0) if error is None else (error.range_scale, error.range_offset_mm)
     sigma_mm = np.sqrt(SIGMA_FLOOR_MM**2 + (PULSE_SIGMA_MM / snr_chosen) ** 2) * factor
-    distance = r_chosen * factor * scale + offset + geo.zone_bias
-    if scene.physics.ambient_bias_mm_per_kcps:
-        distance = distance + scene.physics.ambient_bias_mm_per_kcps * (ambient - DARK_COUNT_KCPS)
+    physics = scene.physics
+    distance = (r_chosen * factor * scale * physics.range_scale + offset + geo.zone_bias
+                + physics.sigma_bias * sigma_mm)
     status = np.where(snr_chosen >= SNR_VALID,
                       np.where(merged, TargetStatus.VALID_MERGED_PULSE, TargetStatus.VALID),
                       TargetStatus.SIGMA_FAIL).astype(np.uint8)

@@ -8,7 +8,13 @@ import pytest
 from tests.tracking.conftest import hand_frame
 from tracking.frames import TargetStatus, ZoneFrame
 from tracking.geometry import Rig
-from tracking.paper_program import ANTI_DIAGONAL, PaperProgram, rebin_to_4x4, triangulate
+from tracking.paper_program import (
+    ANTI_DIAGONAL,
+    PaperProgram,
+    rebin_to_4x4,
+    triangulate,
+    triangulate_many,
+)
 from tracking.pipeline import Pipeline
 
 RIG = Rig.paper()
@@ -131,3 +137,20 @@ def _as_8x8(frame: ZoneFrame) -> ZoneFrame:
 
     return ZoneFrame(frame.sensor_id, 0.0, 0, up(frame.distance_mm), up(frame.target_status),
                      up(frame.nb_target_detected))
+
+
+def test_the_array_form_computes_exactly_what_the_program_computed() -> None:
+    # The estimator (and the fit in app/validation) use the array form; on 20000 random
+    # distance pairs, including clamped cosines, it gives the program's integers exactly.
+    rng = np.random.default_rng(13)
+    a = rng.integers(1, 3000, 20000)
+    b = rng.integers(0, 3000, 20000)
+    xs, ys, oks, valid = triangulate_many(a, b)
+    assert valid.all()
+    expected = [triangulate(int(p), int(q)) for p, q in zip(a, b, strict=True)]
+    assert np.array_equal(xs, [e[0] for e in expected])
+    assert np.array_equal(ys, [e[1] for e in expected])
+    assert np.array_equal(oks, [e[2] for e in expected])
+    assert (~oks).any() and oks.any()
+    _, _, _, zero = triangulate_many(np.array([0, 5]), np.array([100, 100]))
+    assert zero.tolist() == [False, True]
