@@ -43,6 +43,7 @@ and builds one :class:`TrackResult` per frame pair.
 
 from __future__ import annotations
 
+import itertools
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -153,6 +154,9 @@ class _Selection(NamedTuple):
     empty: NDArray[np.bool_]  # (N,) clean zones that saw nothing or the background
     free: FloatArray  # (N,) their free share (nothing / background)
     reasons: dict[str, tuple[str, ...]]  # the reasons of ``code`` per sensor
+    groups: tuple[tuple[NDArray[np.intp], ...], ...]
+    """Per sensor, its used zones split where a column without one lies between them:
+    positions into ``idx``; more than one group is more than one object in view."""
 
 
 class RawEstimate(NamedTuple):
@@ -242,6 +246,9 @@ class BestConfig:
     or rolled sensors and with a known floor)."""
     per_axis: int | None = None
     """Sub-rays per zone axis of the sampled model (None: 6 at 4x4, 4 at 8x8)."""
+    group_depth_mm: float = 250.0
+    """Neighbouring columns of used zones whose ranges differ by more than this are two
+    objects (the target is about its diameter deep)."""
     area_margin_mm: float = 25.0
     """A fitted axis may lie this far outside the sensors' x span (hit points may not)."""
     depth_factor: float = 1.25
@@ -381,6 +388,9 @@ class BestEstimator:
             unit = local @ p.rotation().T
             origins.append(np.broadcast_to(p.position_mm[:2], (z, 2)))
             units.append(unit[:, :2])
+        n_side = round(math.sqrt(z))
+        self._upright_col = np.concatenate([lay.permutation(z) % n_side for lay in layouts]) \
+            if layouts else np.zeros(0, dtype=np.intp)
         self.zone_angles_rad = (np.radians(np.concatenate(az_all)),
                                 np.radians(np.concatenate(el_all))) if az_all \
             else (np.zeros(0), np.zeros(0))
@@ -422,7 +432,7 @@ class BestEstimator:
             h = cfg.jacobian_step_mm
         else:
             self._sampled = ZoneModel.concat(
-                [ZoneModel.build(p, z, cfg.per_axis, cfg.floor_z_mm, lay)
+                [ZoneModel.build(p, z, cfg.per_axis, cfg.floor_z_mm, lay, columns=level)
                  for p, lay in zip(rig.sensors, layouts, strict=True)])
             h = max(cfg.jacobian_step_mm, 3.0)
         self._h = h
@@ -443,6 +453,7 @@ class BestEstimator:
         self._reason_cache: dict[bytes, tuple[str, ...]] = {}
         self._zone_sets: dict[tuple[int, bytes], _Zones] = {}
         self._selections: dict[bytes, _Selection] = {}
+        self._restrictions: dict[tuple[bytes, bytes], _Selection] = {}
         # The limit applies to the reported sigma raised to min_sigma_mm.
         self._sigma_limit = cfg.max_sigma_mm if cfg.min_sigma_mm <= cfg.max_sigma_mm \
             else -math.inf
@@ -763,6 +774,17 @@ class BestEstimator:
             return RawEstimate(False, None, None, None, None, bool(missing), 0.0,
                                ("no_target", *base_flags), self._explain_cached(sel, None))
 
+        multiple = False
+        first = dist[idx]
+        if self._adjusted:
+            first = first * self._reading_scale[idx] - self._reading_offset[idx]
+        groups = self._split_by_depth(sel, first)
+        if any(len(g) > 1 for g in groups):
+            choice, multiple = self._choose_groups(sel, groups, first, hint_xy_mm)
+            sel = self._restricted(sel, groups, choice)
+            idx = sel.idx
+            if multiple:
+                base_flags = (*base_flags, "multiple_targets")
         reading = obs = dist[idx]
         sigma_used = np.maximum(sigma[idx], cfg.min_sigma_mm) * sel.sigma_factor
         if self._adjusted:
@@ -861,11 +883,139 @@ class BestEstimator:
         sel = _Selection(code, idx, self._sensor_of[idx], counts,
                          [j for j, c in enumerate(counts) if c],
                          self._sigma_factor[key[idx]], self._ray_sums[idx], empty, free,
-                         {sid: self._reasons(code, j) for j, sid in enumerate(self._ids)})
+                         {sid: self._reasons(code, j) for j, sid in enumerate(self._ids)},
+                         self._groups(idx))
         if len(self._selections) > 1024:  # the same few patterns recur frame after frame
             self._selections.clear()
         self._selections[packed] = sel
         return sel
+
+    def _groups(self, idx: NDArray[np.intp]) -> tuple[tuple[NDArray[np.intp], ...], ...]:
+        """:attr:`_Selection.groups` for the used zones ``idx`` (fused rows)."""
+        out: list[tuple[NDArray[np.intp], ...]] = []
+        sens = self._sensor_of[idx]
+        for j in range(len(self._ids)):
+            pos = np.flatnonzero(sens == j)
+            if pos.size == 0:
+                out.append(())
+                continue
+            cols = self._upright_col[idx[pos]]
+            order = np.argsort(cols, kind="stable")
+            breaks = np.flatnonzero(np.diff(cols[order]) > 1) + 1
+            out.append(tuple(np.sort(part) for part in np.split(pos[order], breaks)))
+        return tuple(out)
+
+    def _split_by_depth(self, sel: _Selection, obs: FloatArray
+                        ) -> tuple[tuple[NDArray[np.intp], ...], ...]:
+        """:attr:`_Selection.groups` further split where neighbouring columns of a group
+        lie more than ``group_depth_mm`` apart in range: a person standing behind the
+        target, seen in the next column."""
+        limit = self.config.group_depth_mm
+        out = list(sel.groups)
+        for j, groups in enumerate(sel.groups):
+            parts: list[NDArray[np.intp]] = []
+            split = False
+            for pos in groups:
+                d = obs[pos]
+                if pos.size < 2 or float(d.max() - d.min()) <= limit:
+                    parts.append(pos)
+                    continue
+                cols = self._upright_col[sel.idx[pos]]
+                ucols = np.unique(cols)
+                med = np.array([np.median(d[cols == c]) for c in ucols])
+                cuts = np.flatnonzero(np.abs(np.diff(med)) > limit)
+                if cuts.size == 0:
+                    parts.append(pos)
+                    continue
+                split = True
+                edges = [ucols[0] - 1, *ucols[cuts].tolist(), ucols[-1]]
+                for lo, hi in itertools.pairwise(edges):
+                    parts.append(pos[(cols > lo) & (cols <= hi)])
+            if split:
+                out[j] = tuple(parts)
+        return tuple(out)
+
+    def _restricted(self, sel: _Selection, groups: tuple[tuple[NDArray[np.intp], ...], ...],
+                    choice: tuple[int, ...]) -> _Selection:
+        """The selection with only the chosen group of each sensor used (-1: none); the
+        other groups' zones become ``unused``. Cached by the zones kept."""
+        parts = [groups[j][g] for j, g in enumerate(choice) if g >= 0]
+        keep = np.sort(np.concatenate(parts)) if parts else np.zeros(0, dtype=np.intp)
+        key = (sel.code.tobytes(), keep.tobytes())
+        found = self._restrictions.get(key)
+        if found is not None:
+            return found
+        idx = sel.idx[keep]
+        code = sel.code.copy()
+        dropped = np.setdiff1d(sel.idx, idx)
+        code[dropped] = UNUSED
+        code.setflags(write=False)
+        counts = np.bincount(self._sensor_of[idx], minlength=len(self._ids)).tolist()
+        out = _Selection(code, idx, self._sensor_of[idx], counts,
+                         [j for j, c in enumerate(counts) if c], sel.sigma_factor[keep],
+                         sel.rays[keep], sel.empty, sel.free,
+                         {sid: self._reasons(code, j) for j, sid in enumerate(self._ids)},
+                         self._groups(idx))
+        if len(self._restrictions) > 512:
+            self._restrictions.clear()
+        self._restrictions[key] = out
+        return out
+
+    def _choose_groups(self, sel: _Selection,
+                       groups_of: tuple[tuple[NDArray[np.intp], ...], ...], obs: FloatArray,
+                       hint: tuple[float, float] | None) -> tuple[tuple[int, ...], bool]:
+        """Which group of each sensor is the target, when some sensor sees more than one
+        object; and whether another, disjoint choice is a second plausible target inside
+        the tracked area (``multiple_targets``).
+
+        Each pairing's initial guess (the two ranges intersected, as for one target) must
+        lie inside the tracked area and in the direction each group is seen from: the
+        wrong pairing of two objects puts the guess where neither sensor looks. Near the
+        tracker's prediction is preferred."""
+        radius = self.rig.target_radius_mm
+        options: list[list[int]] = [list(range(len(g))) or [-1] for g in groups_of]
+        centroids: dict[tuple[int, int], tuple[float, float]] = {}
+        for j, groups in enumerate(groups_of):
+            ox, oy = self._positions[j]
+            for g, pos in enumerate(groups):
+                sums = obs[pos] @ sel.rays[pos][:, 2 * j:2 * j + 2]
+                centroids[(j, g)] = (ox + float(sums[0]) / pos.size,
+                                     oy + float(sums[1]) / pos.size)
+        scored: list[tuple[float, tuple[int, ...], tuple[float, float]]] = []
+        for choice in itertools.product(*options):
+            seen = [j for j, g in enumerate(choice) if g >= 0]
+            if not seen:
+                continue
+            cents = [centroids[(j, choice[j])] for j in seen]
+            guess = self._initial_guess(seen, cents)
+            score = 0.0
+            for j, (cx, cy) in zip(seen, cents, strict=True):
+                ox, oy = self._positions[j]
+                seen_at = math.atan2(cy - oy, cx - ox)
+                guess_at = math.atan2(guess[1] - oy, guess[0] - ox)
+                diff = math.degrees(math.remainder(guess_at - seen_at, 2 * math.pi))
+                score += diff * diff
+                score += ((math.hypot(guess[0] - ox, guess[1] - oy) - radius
+                           - math.hypot(cx - ox, cy - oy)) / 30.0) ** 2
+            score /= len(seen)
+            if len(seen) < len(groups_of):
+                score += 25.0  # one sensor alone: only when no pairing fits
+            if not self._inside(*guess):
+                score += 1e4
+            scored.append((score, tuple(choice), guess))
+        scored.sort(key=lambda item: item[0])
+        chosen = scored[0]
+        if hint is not None:
+            near = [c for c in scored if c[0] < 100.0
+                    and math.hypot(c[2][0] - hint[0], c[2][1] - hint[1]) < 250.0]
+            if near:
+                chosen = min(near, key=lambda c: math.hypot(c[2][0] - hint[0],
+                                                            c[2][1] - hint[1]))
+        second = any(c[0] < 100.0 and all(a != b for a, b in zip(c[1], chosen[1],
+                                                                 strict=True))
+                     and math.hypot(c[2][0] - chosen[2][0], c[2][1] - chosen[2][1]) > 2 * radius
+                     for c in scored if c is not chosen)
+        return chosen[1], second
 
     def _explain_cached(self, sel: _Selection, resid: FloatArray | None
                         ) -> dict[str, ZoneExplanation]:

@@ -94,9 +94,11 @@ class ZoneModel:
     def build(cls, pose: SensorPose, resolution: int,
               per_axis: int | None = None,
               floor_z_mm: float | None = None,
-              layout: ZoneLayout = UPRIGHT) -> ZoneModel:
+              layout: ZoneLayout = UPRIGHT, columns: bool = True) -> ZoneModel:
         """All zones of one sensor; ``floor_z_mm`` (world z of the floor) blocks rays below;
-        ``layout`` says which way the chip's grid runs (:mod:`tracking.layout`)."""
+        ``layout`` says which way the chip's grid runs (:mod:`tracking.layout`);
+        ``columns=False`` keeps every sub-ray even for a level sensor (so that it can be
+        joined with a tilted sensor's model)."""
         p = per_axis or default_subrays_per_axis(resolution)
         az, el = subray_angles_deg(resolution, p)  # (Z, S), S = p * p, azimuth fastest
         if not layout.is_identity:
@@ -120,7 +122,8 @@ class ZoneModel:
             with np.errstate(divide="ignore", invalid="ignore"):
                 t = (floor_z_mm - pose.z_mm) / dz
             floor_h = np.where((dz < -1e-9) & (t > 0), t * n, np.inf)
-        level = pose.pitch_deg == 0.0 and pose.roll_deg == 0.0 and floor_z_mm is None
+        level = columns and pose.pitch_deg == 0.0 and pose.roll_deg == 0.0 \
+            and floor_z_mm is None
         if level:  # sub-rays of one azimuth share their horizontal direction
             z = resolution
             e = e.reshape(z, p, p, 2)[:, 0]

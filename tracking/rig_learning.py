@@ -58,7 +58,7 @@ from numpy.typing import NDArray
 
 from tracking.adjustment import RigAdjustment, SensorAdjustment
 from tracking.background import BackgroundModel
-from tracking.best import OUTLIER, USED, BestEstimator, FitEvidence
+from tracking.best import OUTLIER, UNUSED, USED, BestEstimator, FitEvidence
 from tracking.frames import ZoneFrame
 from tracking.geometry import FOV_DEG, Rig, grid_size
 from tracking.layout import ADVICE, UPRIGHT, ZoneLayout
@@ -114,12 +114,27 @@ class LearnerConfig:
     """Informative frames (the target off the sensor's axis, so that its mirror image lies
     at least ``mirror_min_separation_mm`` away) before the column test decides."""
     mirror_min_separation_mm: float = 80.0
+    mirror_min_angle: float = 0.2
+    """... and at least this share of its range (the target ~6 deg or more off the axis:
+    beyond what yaw errors alone move it)."""
+    flip_ratio: float = 6.0
+    """A sensor's columns are reversed only when that fits this many times better (a
+    mirrored or upside-down sensor is the exception; keeping the header's is cheap when
+    the test is unsure: the target is then near the sensor's axis)."""
     mirror_interval_s: float = 0.4
     """The column test takes a frame at most this often (two single-sensor fits each)."""
+    bootstrap_frames: int = 4
+    """Frames (at least ``bootstrap_interval_s`` apart) fitted on the grid of excesses
+    that gives the first guess (:meth:`RigLearner._bootstrap`)."""
+    bootstrap_interval_s: float = 0.3
+    bootstrap_excess_mm: tuple[float, float, float] = (-30.0, 110.0, 20.0)
+    """The grid of shared range excesses: first, last, step (mm)."""
     mirror_max_frames: int = 30
     """A sensor's column test gives up (keeping the header's columns) after this many
     informative frames without a clear answer."""
     silhouette_min_frames: int = 8
+    silhouette_min_zones: int = 6
+    silhouette_depth_mm: float = 150.0
     floor_quarter: float = 0.25
     """Share of the rows at the top and at the bottom compared by the floor test."""
     near_factor: float = 1.5
@@ -257,9 +272,8 @@ class _ColumnSample:
 @dataclass
 class _Silhouette:
     frames: int = 0
-    srr: float = 0.0
-    scc: float = 0.0
-    src: float = 0.0
+    upright: int = 0
+    diagonal: list[int] = field(default_factory=lambda: [0, 0])
 
 
 @dataclass
@@ -298,8 +312,11 @@ class RigLearner:
         self._roll = [0.0] * s
         self._cols_done = [False] * s
         self._col_samples: list[_ColumnSample] = []
-        self._col_informative = [0] * s
         self._col_last_t = -math.inf
+        self._bootstrapped = False
+        self._boot_frames: list[dict[str, ZoneFrame | None]] = []
+        self._boot_last_t = -math.inf
+        self._boot_evidence: tuple[float, int] | None = None
         self._rows_checked = [False] * s
         self._sil = [_Silhouette() for _ in range(s)]
         self._sil_done = [False] * s
@@ -342,12 +359,18 @@ class RigLearner:
             return changed
         self._last_t = t_s
         self._frames += 1
-        changed |= self._silhouette(estimator, ev)
-        if not all(self._cols_done) and t_s - self._col_last_t >= self.config.mirror_interval_s \
-                and self._off_axis(estimator, ev):
+        changed |= self._silhouette(estimator, ev, frames)
+        if not all(self._cols_done) and self._off_axis(estimator, ev) \
+                and t_s - self._col_last_t >= self.config.mirror_interval_s:
             self._col_last_t = t_s
-            changed |= self._columns(estimator, frames, background)
-        if self.learn_continuous and not changed \
+            changed |= self._singles(estimator, frames, background, True)
+        if self.learn_continuous and not self._bootstrapped and not changed \
+                and t_s - self._boot_last_t >= self.config.bootstrap_interval_s:
+            self._boot_last_t = t_s
+            self._boot_frames.append(dict(frames))
+            if len(self._boot_frames) >= self.config.bootstrap_frames:
+                return self._bootstrap(estimator, background) or changed
+        if self.learn_continuous and self._bootstrapped and not changed \
                 and min(self._zone_counts(estimator, ev)) >= self.config.min_zones:
             changed |= self._bundle(estimator, ev)
         if changed:
@@ -392,45 +415,59 @@ class RigLearner:
         return changed
 
     # --- discrete: roll from the target's silhouette -------------------------------------
-    def _silhouette(self, estimator: BestEstimator, ev: FitEvidence) -> bool:
+    def _silhouette(self, estimator: BestEstimator, ev: FitEvidence,
+                    frames: Mapping[str, ZoneFrame | None]) -> bool:
+        """Roll by 45 deg: a vertical target shows as a vertical band of zones in an
+        upright sensor and as a diagonal one in a sensor rolled by 45 deg. Per frame the
+        nearest connected group of foreground zones (within ``silhouette_depth_mm`` of its
+        nearest zone) is classified by the principal axis of its zones; a roll is taken
+        when most of ``silhouette_min_frames`` classified frames agree on it."""
         z = self.rig.resolution
         n = grid_size(z)
+        cfg = self.config
         changed = False
         for j, sid in enumerate(self._ids):
             if self._sil_done[j]:
                 continue
-            code = ev.code[j * z:(j + 1) * z]
-            fg = np.flatnonzero((code == USED) | (code == OUTLIER))
-            if fg.size < 3:
+            frame = frames.get(sid)
+            if frame is None:
                 continue
-            up = estimator.adjustment.of(sid).layout.permutation(z)[fg]
+            code = ev.code[j * z:(j + 1) * z]
+            fg = (code == USED) | (code == OUTLIER) | (code == UNUSED)
+            group = _nearest_group(frame.distance_mm, fg, n, cfg.silhouette_depth_mm)
+            if group.size < cfg.silhouette_min_zones:
+                continue
+            up = estimator.adjustment.of(sid).layout.permutation(z)[group]
             r, c = (up // n).astype(float), (up % n).astype(float)
             r -= r.mean()
             c -= c.mean()
+            srr, scc, src = float(r @ r), float(c @ c), float(r @ c)
+            # Angle of the group's long axis from the grid's vertical (rows run down,
+            # column indices grow toward the sensor's right as seen from behind).
+            angle = 0.5 * math.degrees(math.atan2(2.0 * src, srr - scc))
+            tr, det = srr + scc, srr * scc - src * src
+            disc = math.sqrt(max(tr * tr / 4.0 - det, 0.0))
+            if tr / 2.0 + disc < 2.0 * max(tr / 2.0 - disc, 1e-9):
+                continue  # not elongated: says nothing
             sil = self._sil[j]
             sil.frames += 1
-            sil.srr += float(r @ r)
-            sil.scc += float(c @ c)
-            sil.src += float(r @ c)
-            if sil.frames < self.config.silhouette_min_frames:
+            if abs(angle) < 20.0:
+                sil.upright += 1
+            elif abs(abs(angle) - 45.0) < 15.0:
+                sil.diagonal[0 if angle > 0 else 1] += 1
+            if sil.frames < cfg.silhouette_min_frames:
                 continue
             self._sil_done[j] = True
-            # Angle of the band's long axis from the vertical (grid rows down, columns to
-            # the sensor's right as seen from behind: column index grows to its right).
-            angle = 0.5 * math.degrees(math.atan2(2.0 * sil.src, sil.srr - sil.scc))
-            tr = sil.srr + sil.scc
-            det = sil.srr * sil.scc - sil.src**2
-            disc = math.sqrt(max(tr * tr / 4.0 - det, 0.0))
-            long_, short = tr / 2.0 + disc, max(tr / 2.0 - disc, 1e-9)
-            nearest = 45.0 * round(angle / 45.0)
-            if nearest in (0.0, -0.0) or long_ / short < 2.5 or abs(angle - nearest) > 15:
+            best = int(np.argmax(sil.diagonal))
+            if sil.diagonal[best] < 0.75 * sil.frames:
                 continue
-            roll = _roll_from_band(nearest)
+            band = 45.0 if best == 0 else -45.0
+            roll = _roll_from_band(band)
             self._roll[j] = roll
             self._findings[f"roll {sid}"] = (
                 f"sensor {sid} looks rolled by {roll:+.0f} deg (the target shows as a band "
-                f"{angle:+.0f} deg from vertical in its zones, {long_ / short:.0f}x longer "
-                f"than wide): set roll_deg = {roll:.0f}")
+                f"{band:+.0f} deg from vertical in its zones in {sil.diagonal[best]} of "
+                f"{sil.frames} frames, upright in {sil.upright}): set roll_deg = {roll:.0f}")
             self._reset_sensor(j)
             changed = True
         return changed
@@ -449,8 +486,10 @@ class RigLearner:
                 return True
         return False
 
-    def _columns(self, estimator: BestEstimator, frames: Mapping[str, ZoneFrame | None],
-                 background: BackgroundModel) -> bool:
+    def _singles(self, estimator: BestEstimator, frames: Mapping[str, ZoneFrame | None],
+                 background: BackgroundModel, columns: bool) -> bool:
+        """Each sensor's own fit of this frame: for the column test and for the first
+        guess of the range excess (:meth:`_bootstrap_excess`)."""
         plain, mirrored = [], []
         for sid in self._ids:
             only = {s: (f if s == sid else None) for s, f in frames.items()}
@@ -466,36 +505,124 @@ class RigLearner:
             plain.append(p)
             mirrored.append(o + 2.0 * (v @ u) * u - v)
         estimator.last_fit = None
-        self._col_samples.append(_ColumnSample(plain, mirrored))
-        del self._col_samples[:-80]
-        return self._decide_columns()
+        sample = _ColumnSample(plain, mirrored)
+        changed = False
+        if columns:
+            self._col_samples.append(sample)
+            del self._col_samples[:-80]
+            changed = self._decide_columns()
+        return changed
+
+    def _bootstrap(self, estimator: BestEstimator, background: BackgroundModel) -> bool:
+        """A first, robust guess of the range excess both sensors share and of the
+        distance convention, from a few stored frames.
+
+        The Gauss-Newton steps need a joint fit that keeps zones of both sensors, but a
+        target read 60 mm beyond its surface makes the two sensors disagree by that much
+        and the joint fit keeps one sensor and rejects the other; radial readings on an
+        axial rig do the same at the edges of the field of view. So the frames are fitted
+        on a grid of excesses (and both ends of the convention), and the grid point whose
+        fits explain the target zones best (sum of the biweight's loss: a rejected zone
+        costs its cap) starts the fit, refined by a parabola through its neighbours.
+        """
+        cfg = self.config
+        grid = np.arange(cfg.bootstrap_excess_mm[0], cfg.bootstrap_excess_mm[1] + 1e-9,
+                         cfg.bootstrap_excess_mm[2])
+        rig = estimator.rig
+        base = estimator.adjustment
+        costs = np.zeros((2, grid.shape[0]))
+        cap = estimator.config.tukey_c
+        for mi, mix in enumerate((0.0, 1.0)):
+            for gi, excess in enumerate(grid.tolist()):
+                adjust = RigAdjustment({sid: replace(base.of(sid), excess_mm=float(excess),
+                                                     convention_mix=mix)
+                                        for sid in self._ids})
+                trial = BestEstimator(rig, estimator.config, adjust)
+                total = 0.0
+                for frames in self._boot_frames:
+                    raw = trial.estimate_raw(frames, background)
+                    ev = trial.last_fit
+                    if not raw.valid or ev is None:
+                        total += 40.0 * cap * cap / 6.0
+                        continue
+                    r = np.minimum(np.abs(ev.residual[:ev.n]), cap) / cap
+                    total += float(np.sum(1.0 - (1.0 - r * r) ** 3)) * cap * cap / 6.0
+                costs[mi, gi] = total
+        self._boot_frames.clear()
+        self._bootstrapped = True
+        flat = int(np.argmin(costs))
+        mi, gi = divmod(flat, grid.shape[0])
+        excess = float(grid[gi])
+        if 0 < gi < grid.shape[0] - 1:  # parabola through the minimum and its neighbours
+            c0, c1, c2 = costs[mi, gi - 1:gi + 2]
+            curv = c0 - 2.0 * c1 + c2
+            if curv > 0:
+                excess += 0.5 * (c0 - c2) / curv * float(grid[1] - grid[0])
+        other = costs[1 - mi].min()
+        self._boot_evidence = (float(other / max(costs[mi, gi], 1e-9)), int(mi))
+        for j in range(len(self._ids)):
+            self._theta[_K * j + _EXCESS] = excess
+        self._theta[-1] = float(mi)
+        self._info = self._prior_info.copy()
+        self._hb[:] = 0.0
+        self._gb[:] = 0.0
+        self._batch = 0
+        self._rss[:] = 0.0
+        self._learned = self._snapshot()
+        return True
+
+    def _combo_costs(self) -> FloatArray | None:
+        """Disagreement cost of each (sensor 0 mirrored?, sensor 1 mirrored?) over the
+        column samples, (2, 2).
+
+        A range excess pushes each sensor's own fit back along its line of sight, by the
+        same ``e`` for both: ``q_j + e u_j``. So only the part of the disagreement
+        ``q_0 - q_1`` across ``u_0 - u_1`` counts (whatever the excess); a mirror image
+        moves a sensor's point across its line of sight, which that part sees."""
+        if len(self._ids) != 2 or not self._col_samples:
+            return None
+        cap2 = 200.0**2
+        floor2 = 20.0**2
+        plain = np.array([smp.plain for smp in self._col_samples])  # (S, sensor, xy)
+        mirr = np.array([smp.mirrored for smp in self._col_samples])
+        costs = np.zeros((2, 2))
+        for a in range(2):
+            for b in range(2):
+                qa = (mirr if a else plain)[:, 0]
+                qb = (mirr if b else plain)[:, 1]
+                ua = qa - self._origins[0]
+                ub = qb - self._origins[1]
+                du = ua / np.hypot(*ua.T)[:, None] - ub / np.hypot(*ub.T)[:, None]
+                d = qa - qb
+                along = np.sum(d * du, axis=1) / np.maximum(np.sum(du * du, axis=1), 1e-9)
+                across = d - along[:, None] * du
+                d2 = np.sum(across * across, axis=1)
+                costs[a, b] = float(np.sum(np.minimum(d2, cap2) + floor2))
+        return costs
 
     def _decide_columns(self) -> bool:
         cfg = self.config
         s = len(self._ids)
         if s != 2:
             return False
-        cap2 = 250.0**2
-        floor2 = 25.0**2
-        costs = np.zeros((2, 2))
-        informative = [0, 0]
-        for smp in self._col_samples:
-            for j in range(2):
-                if np.hypot(*(smp.plain[j] - smp.mirrored[j])) > cfg.mirror_min_separation_mm:
-                    informative[j] += 1
-            for a in range(2):
-                for b in range(2):
-                    qa = smp.mirrored[0] if a else smp.plain[0]
-                    qb = smp.mirrored[1] if b else smp.plain[1]
-                    d2 = float(np.sum((qa - qb) ** 2))
-                    costs[a, b] += min(d2, cap2) + floor2
+        costs = self._combo_costs()
+        if costs is None:
+            return False
+        plain = np.array([smp.plain for smp in self._col_samples])
+        mirr = np.array([smp.mirrored for smp in self._col_samples])
+        apart = np.hypot(*(plain - mirr).transpose(2, 0, 1))  # (S, 2)
+        reach = np.hypot(*(plain - self._origins[None]).transpose(2, 0, 1))
+        # A yaw error of a few degrees moves a point across its line of sight too: a
+        # mirror image tells only when it lies farther away than such errors reach.
+        need = np.maximum(cfg.mirror_min_separation_mm, cfg.mirror_min_angle * reach)
+        informative = np.count_nonzero(apart > need, axis=0).tolist()
         changed = False
         for j in range(s):
             if self._cols_done[j] or informative[j] < cfg.mirror_min_frames:
                 continue
             as_is = costs[0].min() if j == 0 else costs[:, 0].min()
             flip = costs[1].min() if j == 0 else costs[:, 1].min()
-            if flip * cfg.ratio <= as_is:
+            if flip * cfg.flip_ratio <= as_is:
                 self._cols_done[j] = True
                 self._cols_reversed[j] = not self._cols_reversed[j]
                 self._cols_ratio[j] = as_is / flip
@@ -507,6 +634,8 @@ class RigLearner:
                     self._rows_reversed[j] = not self._rows_reversed[j]
                 self._reset_sensor(j)
                 self._col_samples.clear()
+                self._bootstrapped = False
+                self._boot_frames.clear()
                 changed = True
             elif as_is * cfg.ratio <= flip or informative[j] >= cfg.mirror_max_frames:
                 self._cols_done[j] = True
@@ -692,6 +821,31 @@ class RigLearner:
     def covariance(self) -> FloatArray:
         """Posterior covariance of the continuous parameters (P x P)."""
         return np.asarray(np.linalg.inv(self._info))
+
+
+def _nearest_group(distance_mm: FloatArray, candidates: NDArray[np.bool_], n: int,
+                   depth_mm: float) -> NDArray[np.intp]:
+    """Zones 8-connected to the nearest candidate zone, among the candidates within
+    ``depth_mm`` of its distance (the target's silhouette, not what stands behind it)."""
+    idx = np.flatnonzero(candidates)
+    if idx.size == 0:
+        return idx
+    seed = int(idx[np.argmin(distance_mm[idx])])
+    ok = candidates & (np.abs(distance_mm - distance_mm[seed]) <= depth_mm)
+    seen = {seed}
+    todo = [seed]
+    while todo:
+        k = todo.pop()
+        r, c = divmod(k, n)
+        for dr in (-1, 0, 1):
+            for dc in (-1, 0, 1):
+                rr, cc = r + dr, c + dc
+                if 0 <= rr < n and 0 <= cc < n:
+                    q = rr * n + cc
+                    if ok[q] and q not in seen:
+                        seen.add(q)
+                        todo.append(q)
+    return np.array(sorted(seen), dtype=np.intp)
 
 
 def _roll_from_band(angle_deg: float) -> float:
