@@ -19,6 +19,7 @@ from tracking.calibration import Calibration
 from tracking.frames import ZoneFrame
 from tracking.geometry import Rig
 from tracking.paper_program import PaperProgram
+from tracking.plausibility import OutputGuard, PlausibilityConfig
 from tracking.result import TrackResult
 from tracking.rig_learning import LearnedRig, LearnerConfig, RigLearner
 from tracking.tracker import Tracker, TrackerConfig
@@ -34,7 +35,8 @@ class Pipeline:
                  best_config: BestConfig | None = None,
                  tracker_config: TrackerConfig | None = None,
                  learn_online: bool = True, learn_rig: bool = True,
-                 learner_config: LearnerConfig | None = None) -> None:
+                 learner_config: LearnerConfig | None = None,
+                 plausibility: PlausibilityConfig | None = None) -> None:
         self.calibration = calibration
         self.rig = calibration.apply(rig) if calibration is not None else rig
         self.background = background if background is not None else BackgroundModel()
@@ -49,6 +51,7 @@ class Pipeline:
         self.tracker = Tracker(tracker_config)
         self._ready = False
         self._program = PaperProgram(self.rig)
+        self.guard = OutputGuard(self._best.area_mm, plausibility)
         self.estimator = ""
         self.set_estimator(estimator)
 
@@ -58,6 +61,7 @@ class Pipeline:
             raise ValueError(f"unknown estimator {name!r}; choose one of {', '.join(ESTIMATORS)}")
         self.estimator = name
         self.tracker.reset()
+        self.guard.reset()
         self._program.reset()
 
     def _background_ready(self) -> bool:
@@ -74,6 +78,7 @@ class Pipeline:
     def reset(self) -> None:
         """Forget the track (the background model is kept)."""
         self.tracker.reset()
+        self.guard.reset()
 
     def capture_background(self, frames_list: Iterable[Mapping[str, ZoneFrame | None]]) -> None:
         """Learn the empty scene from frame pairs (replaces the online model, stops learning)."""
@@ -120,11 +125,20 @@ class Pipeline:
             flags = raw.flags if not raw.valid else (*raw.flags, "tentative", "no_target")
             return TrackResult.no_target(t_s, best.NAME, raw.zones, flags, raw.degraded)
         if not out.accepted and raw.valid:
-            # The tracker gated this estimate out (a jump, or an outlier): report the
-            # estimator's own position, flagged, while the track coasts; two agreeing jumps
-            # restart the track there.
-            return raw._replace(flags=(*raw.flags, "gated")).result(t_s)
+            # The tracker gated this estimate out (a jump, or an outlier): no position
+            # while the track coasts; two agreeing jumps restart the track there.
+            return TrackResult.no_target(t_s, best.NAME, raw.zones,
+                                         (*raw.flags, "gated", "no_target"), raw.degraded)
+        if not out.accepted and t_s - self.tracker.last_accept_t_s \
+                > self.guard.config.coast_valid_s:
+            return TrackResult.no_target(t_s, best.NAME, raw.zones,
+                                         (*raw.flags, "coasting"), raw.degraded)
         x0, x1, v0, v1 = out.state.x.tolist()
+        why = self.guard.reject(t_s, x0, x1)
+        if why is not None:
+            return TrackResult.no_target(t_s, best.NAME, raw.zones,
+                                         (*(f for f in raw.flags if f != "no_target"), why,
+                                          "no_target"), raw.degraded)
         cov = out.state.P[:2, :2].copy()
         (c00, c01), (_c10, c11) = cov.tolist()
         # Largest eigenvalue of the symmetric 2x2 position covariance (closed form).
