@@ -46,6 +46,9 @@ class Calibration:
     baseline_mm: float | None = None
     target_radius_mm: float | None = None
     distance_model: DistanceModel | None = None
+    loso_error_mm: float | None = None
+    """Leave-one-spot-out position error of the fit (RMS, mm): how far off a spot the fit
+    did not see came out; the pipeline adds it to every position's sigma."""
 
     def apply(self, rig: Rig) -> Rig:
         """The corrected rig: yaw offsets, sensor two moved along the baseline, radius."""

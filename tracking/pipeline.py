@@ -12,6 +12,9 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping
 
+import numpy as np
+from numpy.typing import NDArray
+
 from tracking import best, paper
 from tracking.background import BackgroundModel
 from tracking.best import BestConfig, BestEstimator
@@ -52,6 +55,8 @@ class Pipeline:
         self._ready = False
         self._program = PaperProgram(self.rig)
         self.guard = OutputGuard(self._best.area_mm, plausibility)
+        self.systematic_floor_mm = 3.0
+        """Sigma of the errors no model here describes (zone shapes, per-zone biases)."""
         self.estimator = ""
         self.set_estimator(estimator)
 
@@ -63,6 +68,21 @@ class Pipeline:
         self.tracker.reset()
         self.guard.reset()
         self._program.reset()
+
+    def _systematic_cov(self) -> NDArray[np.float64]:
+        """What the rig's uncertainty adds to every position's covariance (mm^2): the
+        learner's parameters propagated, or the calibration's leave-one-spot-out error,
+        plus a floor for what no model here describes (``systematic_floor_mm``). Unlike
+        the noise, it does not average out over frames, so it is added after the tracker."""
+        floor = self.systematic_floor_mm
+        if self.calibration is not None and self.calibration.loso_error_mm is not None:
+            floor = math.hypot(floor, self.calibration.loso_error_mm)
+        out = np.eye(2) * floor * floor
+        if self.learner is not None and self.learner.learn_continuous:
+            rig = self.learner.position_covariance
+            if rig is not None:
+                out = out + rig
+        return out
 
     def _background_ready(self) -> bool:
         if self._ready:
@@ -139,7 +159,7 @@ class Pipeline:
             return TrackResult.no_target(t_s, best.NAME, raw.zones,
                                          (*(f for f in raw.flags if f != "no_target"), why,
                                           "no_target"), raw.degraded)
-        cov = out.state.P[:2, :2].copy()
+        cov = out.state.P[:2, :2] + self._systematic_cov()
         (c00, c01), (_c10, c11) = cov.tolist()
         # Largest eigenvalue of the symmetric 2x2 position covariance (closed form).
         top = 0.5 * (c00 + c11) + math.sqrt(0.25 * (c00 - c11) ** 2 + c01 * c01)

@@ -85,6 +85,11 @@ class LearnerConfig:
     forget: float = 0.9
     """Share of the accumulated information kept at each step (the rest returns to the
     prior): the target's spots change, old linearisations age."""
+    uncertainty_inflation: float = 2.0
+    """Factor on the parameters' posterior standard deviations when they are propagated to
+    a position's sigma: the frames' model errors are correlated, the posterior from them
+    is narrower than the parameters' real errors (measured on randomised rigs,
+    README Accuracy)."""
     frame_weight: float = 0.2
     """Weight of one frame's information: frames at one spot share their model errors
     (the residual patterns repeat frame after frame), so five of them count as one."""
@@ -331,6 +336,8 @@ class RigLearner:
         """Changes smaller than these (mm, deg, deg, mix) do not rebuild the estimator."""
         self._rss = np.zeros(2)  # convention ends: mix 0 and mix 1, residual sums
         self._findings: dict[str, str] = {}
+        self._position_cov: FloatArray | None = None
+        self._theta_cov = np.linalg.inv(self._prior_info)
         self._rows_evidence: list[tuple[str, str] | None] = [None] * s
         self._cols_ratio: list[float | None] = [None] * s
         self._learned = self._snapshot()
@@ -655,6 +662,9 @@ class RigLearner:
         a = gram[:2, :2] + np.eye(2) * 1e-9
         b = gram[:2, 2:2 + p]
         a_inv_b = np.linalg.solve(a, b)
+        # How the fitted position moves with the parameters: dp = -A^-1 B dtheta, so the
+        # parameters' uncertainty puts this covariance on the position (honest sigma).
+        self._position_cov = a_inv_b @ self._theta_cov @ a_inv_b.T
         fw = self.config.frame_weight
         self._hb += (gram[2:2 + p, 2:2 + p] - b.T @ a_inv_b) * fw
         self._gb += (gram[2:2 + p, -1] - a_inv_b.T @ gram[:2, -1]) * fw
@@ -785,6 +795,7 @@ class RigLearner:
             cov = np.linalg.inv(self._info)
         except np.linalg.LinAlgError:
             cov = np.full((self._p, self._p), np.inf)
+        self._theta_cov = cov * self.config.uncertainty_inflation**2
         sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
         sensors = {}
         for j, sid in enumerate(self._ids):
@@ -819,8 +830,16 @@ class RigLearner:
 
     @property
     def covariance(self) -> FloatArray:
-        """Posterior covariance of the continuous parameters (P x P)."""
-        return np.asarray(np.linalg.inv(self._info))
+        """Posterior covariance of the continuous parameters (P x P), inflated by
+        :attr:`LearnerConfig.uncertainty_inflation`."""
+        return self._theta_cov
+
+    @property
+    def position_covariance(self) -> FloatArray | None:
+        """What the parameters' uncertainty adds to a position's covariance (2 x 2, mm^2),
+        as computed at the last learning frame (it changes slowly with the position); None
+        before the first."""
+        return self._position_cov
 
 
 def _nearest_group(distance_mm: FloatArray, candidates: NDArray[np.bool_], n: int,
