@@ -46,11 +46,13 @@ class Pipeline:
         # A captured (or stored) model stays as it is; an empty one learns online.
         self.learn_online = learn_online and not self.background.sensors
         self._best_config = best_config
-        self._best = BestEstimator(self.rig, best_config)
+        adjustment = calibration.adjustment() if calibration is not None else None
+        self._best = BestEstimator(self.rig, best_config, adjustment)
         # The rig learner checks the rig against the scene; with a calibration the fitted
         # values stand and only the discrete checks (orientation, convention) run.
         self.learner = RigLearner(self.rig, learner_config or LearnerConfig(),
-                                  learn_continuous=calibration is None) if learn_rig else None
+                                  learn_continuous=calibration is None,
+                                  initial=adjustment) if learn_rig else None
         self.tracker = Tracker(tracker_config)
         self._ready = False
         self._program = PaperProgram(self.rig)

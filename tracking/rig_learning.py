@@ -289,6 +289,8 @@ class RigLearner:
     config: LearnerConfig = field(default_factory=LearnerConfig)
     learn_continuous: bool = True
     """False when a calibration fixed the rig: only the discrete checks run."""
+    initial: RigAdjustment | None = None
+    """Layouts to start from (a calibration's); default: as the header says (upright)."""
 
     def __post_init__(self) -> None:
         cfg = self.config
@@ -312,8 +314,9 @@ class RigLearner:
         self._frames = 0
         self._steps = 0
         self._last_t = -math.inf
-        self._rows_reversed = [False] * s
-        self._cols_reversed = [False] * s
+        start = [(self.initial or RigAdjustment()).of(sid).layout for sid in self._ids]
+        self._rows_reversed = [lay.rows_reversed for lay in start]
+        self._cols_reversed = [lay.columns_reversed for lay in start]
         self._roll = [0.0] * s
         self._cols_done = [False] * s
         self._col_samples: list[_ColumnSample] = []

@@ -159,6 +159,25 @@ def _paper(lighting: Lighting, seed: int, dev: Deviations) -> tuple[Scene, float
             f"P1-P4 for {PAPER_HOLD_S:g} s each")
 
 
+CALIBRATION_SPOTS_MM: tuple[tuple[str, tuple[float, float]], ...] = (
+    ("C1", (250.0, 480.0)), ("C2", (480.0, 260.0)), ("C3", (720.0, 480.0)),
+    ("C4", (480.0, 560.0)), ("C5", (480.0, 820.0)))
+"""Five spots other than the paper's four, for ``tof-tracker calibrate`` (the paper's
+spots then score the calibration on spots it has not seen)."""
+
+
+def _spots(lighting: Lighting, seed: int, dev: Deviations) -> tuple[Scene, float, str]:
+    segments = [Segment(0.0, PAPER_EMPTY_S, None, None)]
+    t = PAPER_EMPTY_S
+    for label, xy in CALIBRATION_SPOTS_MM:
+        segments.append(Segment(t, t + 8.0, label, xy))
+        t += 8.0
+    target = _target(Schedule(tuple(segments)), 50.0, dev)
+    return (_scene(lighting, seed, dev, [target], PAPER_ROLLS_DEG), t,
+            f"calibration spots ({lighting}): {PAPER_EMPTY_S:g} s empty frame, then the "
+            "paper's target 8 s at each of five spots other than the paper's")
+
+
 def _walk(lighting: Lighting, seed: int, dev: Deviations) -> tuple[Scene, float, str]:
     duration = 60.0
     path = person_crossings(seed, duration, frame_interior_mm())
@@ -217,6 +236,7 @@ _BUILDERS: dict[str, tuple[Lighting, float, Builder]] = {
     "empty": ("dark", 50.0, _empty),
     "random-walk": ("dark", 50.0, _random_walk),
     "two-targets": ("dark", 50.0, _two_targets),
+    "spots-dark": ("dark", 50.0, _spots),
 }
 SCENARIOS: tuple[str, ...] = tuple(_BUILDERS)
 
