@@ -24,10 +24,12 @@ import contextlib
 import logging
 import os
 import queue
+import signal
 import subprocess
 import sys
 import threading
 from multiprocessing.connection import Connection
+from pathlib import Path
 from typing import Any
 
 from tracking.frames import ZoneFrame
@@ -171,7 +173,8 @@ class SceneProcess:
                 result: tuple[str, Any] = conn.recv()
             except (EOFError, OSError, RuntimeError) as exc:
                 self._stop_child()
-                result = ("error", RuntimeError(f"simulator process failed ({exc}); it "
+                why = str(exc) or type(exc).__name__
+                result = ("error", RuntimeError(f"simulator process failed ({why}); it "
                                                 "restarts at the next frame"))
             with self._cond:
                 if request in self._unwanted:
@@ -192,18 +195,25 @@ class SceneProcess:
         # script). Requests and answers are pickled over two pipes.
         to_child_r, to_child_w = os.pipe()
         from_child_r, from_child_w = os.pipe()
-        proc = subprocess.Popen(
-            [sys.executable, "-m", "drivers.sim.process", str(to_child_r), str(from_child_w)],
-            pass_fds=(to_child_r, from_child_w), stdin=subprocess.DEVNULL)
+        proc = subprocess.Popen(child_command(to_child_r, from_child_w),
+                                pass_fds=(to_child_r, from_child_w), stdin=subprocess.DEVNULL)
         os.close(to_child_r)
         os.close(from_child_w)
         conn = _PipeConnection(from_child_r, to_child_w)
-        conn.send(self.scene)
-        if not conn.poll(START_TIMEOUT_S):
-            proc.kill()
+        try:
+            conn.send(self.scene)
+            if not conn.poll(START_TIMEOUT_S):
+                raise RuntimeError(f"did not start within {START_TIMEOUT_S:g} s")
+            conn.recv()
+        except (EOFError, OSError) as exc:
+            code = _reap(proc)
             conn.close()
-            raise RuntimeError(f"did not start within {START_TIMEOUT_S:g} s")
-        conn.recv()
+            raise RuntimeError(f"exited with code {code} before it was ready; its error is in "
+                               "the log above") from exc
+        except BaseException:
+            _reap(proc)
+            conn.close()
+            raise
         self._conn, self._proc = conn, proc
         return conn
 
@@ -220,6 +230,34 @@ class SceneProcess:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait(timeout=2.0)
+
+
+def _reap(proc: subprocess.Popen[bytes]) -> int | None:
+    """Kill a child that failed to start (if it still runs) and return its exit code."""
+    if proc.poll() is None:
+        proc.kill()
+    try:
+        return proc.wait(timeout=5.0)
+    except subprocess.TimeoutExpired:
+        return None
+
+
+def child_command(read_fd: int, write_fd: int) -> list[str]:
+    """The child's command line: this same code, whatever the current directory holds.
+
+    ``python -m drivers.sim.process`` would put the current directory first on the path,
+    so a service started next to another ``drivers`` package would run that one. ``-P``
+    keeps the current directory out; the directory that holds *this* ``drivers`` package
+    goes on the path unless it is there already (a source checkout run without install).
+    """
+    root = str(Path(__file__).resolve().parents[2])
+    boot = ("import os, sys\n"
+            f"root = {root!r}\n"
+            "if all(os.path.realpath(p) != root for p in sys.path if p):\n"
+            "    sys.path.insert(0, root)\n"
+            "from drivers.sim.process import _child_main\n"
+            f"_child_main({read_fd}, {write_fd})\n")
+    return [sys.executable, "-P", "-c", boot]
 
 
 class _PipeConnection:
@@ -244,13 +282,16 @@ class _PipeConnection:
 
 
 def _child_main(read_fd: int, write_fd: int) -> None:
+    """The child's entry point (see :func:`child_command`).
+
+    Ctrl-C reaches every process of the terminal's group; the service stops this child
+    itself (or the child sees the pipe close), so the child ignores it instead of dying
+    with a traceback and being restarted during the service's shutdown.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     conn = _PipeConnection(read_fd, write_fd)
     try:
         scene = conn.recv()
     except (EOFError, OSError):
         return
     _serve(conn, scene)
-
-
-if __name__ == "__main__":
-    _child_main(int(sys.argv[1]), int(sys.argv[2]))
