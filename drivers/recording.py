@@ -377,6 +377,23 @@ class Recording:
         except ValueError as exc:  # ZoneFrame's own checks
             raise RecordingError(line, str(exc), path=str(self.path)) from None
 
+    @property
+    def bytes_read(self) -> int:
+        """How far reading has got into the file on disk (compressed bytes): for progress."""
+        raw = getattr(self._file, "fileobj", None) or self._file
+        try:
+            return int(raw.tell())
+        except (OSError, ValueError):  # closed
+            return 0
+
+    @property
+    def size_bytes(self) -> int:
+        """The file's size on disk, the end that :attr:`bytes_read` reaches."""
+        try:
+            return self.path.stat().st_size
+        except OSError:
+            return 0
+
     def frames(self) -> Iterator[ZoneFrame]:
         """Only the frames."""
         for item in self:

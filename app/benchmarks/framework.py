@@ -80,8 +80,12 @@ def time_call(func: Callable[[], object], *, repeats: int = 200, warmup: int = 2
     }
 
 
-def run(names: list[str] | None = None, options: BenchOptions | None = None) -> Figures:
-    """Run the chosen benchmarks (all by default) and gather their figures."""
+def run(names: list[str] | None = None, options: BenchOptions | None = None,
+        on_start: Callable[[int, int, str], None] | None = None) -> Figures:
+    """Run the chosen benchmarks (all by default) and gather their figures.
+
+    ``on_start(index, count, name)`` is called before each one (the CLI's progress bar).
+    """
     options = options or BenchOptions()
     known = registry()
     chosen = names or list(known)
@@ -89,6 +93,8 @@ def run(names: list[str] | None = None, options: BenchOptions | None = None) -> 
     if unknown:
         raise KeyError(f"unknown benchmark {unknown[0]!r}; known: {', '.join(known)}")
     out: Figures = {}
-    for name in chosen:
+    for index, name in enumerate(chosen):
+        if on_start is not None:
+            on_start(index, len(chosen), name)
         out[name] = known[name].func(options)
     return out

@@ -10,6 +10,7 @@ from typing import Any
 
 from app import __version__
 from app.benchmarks.framework import BenchOptions, registry, run
+from app.console.progress import progress
 from app.errors import CliError
 
 
@@ -36,7 +37,12 @@ def _bench(args: argparse.Namespace) -> int:
     if args.seconds is not None and args.seconds <= 0:
         raise CliError(f"--seconds {args.seconds}: must be positive")
     try:
-        figures = run(args.only, BenchOptions(quick=args.quick, seconds=args.seconds))
+        with progress("benchmarks", len(args.only or registry()), redraw=False) as bar:
+            def starting(index: int, count: int, name: str) -> None:
+                bar.update(index, description=f"bench {name}")
+
+            figures = run(args.only, BenchOptions(quick=args.quick, seconds=args.seconds),
+                          on_start=starting)
     except KeyError as exc:
         raise CliError(str(exc.args[0])) from None
     result = {"version": __version__, "python": platform.python_version(),

@@ -13,6 +13,7 @@ from typing import Any
 
 from app.calibration_file import write_calibration
 from app.commands.evaluate import paired_steps
+from app.console.progress import progress, reading
 from app.errors import CliError
 from drivers.recording import RecordingError, open_recording
 from tracking.background import BackgroundModel
@@ -58,7 +59,7 @@ def _calibrate(args: argparse.Namespace) -> int:
     frames: list[ZoneFrame] = []
     spots: list[tuple[float, float] | None] = []
     try:
-        for k, step in enumerate(paired_steps(rec, rec.header.sensor_ids)):
+        for k, step in enumerate(paired_steps(reading(rec, "reading"), rec.header.sensor_ids)):
             t = step.truth
             if t is None or t.label is None or t.x_mm is None or t.y_mm is None:
                 empty.append(step.frames)
@@ -77,8 +78,9 @@ def _calibrate(args: argparse.Namespace) -> int:
         background.capture(empty)
     samples = samples_from_frames(rig, frames, spots, background if empty else None)
     try:
-        report = fit_calibration(rig, samples, fit_baseline=not args.no_baseline,
-                                 fit_radius=not args.no_radius)
+        with progress(f"fitting {len(samples)} sensor frames", None):
+            report = fit_calibration(rig, samples, fit_baseline=not args.no_baseline,
+                                     fit_radius=not args.no_radius)
     except ValueError as exc:
         raise CliError(f"{args.file}: {exc}") from None
     cal = report.calibration

@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from app.calibration_file import load_calibration
+from app.console.progress import reading
 from app.errors import CliError
 from drivers.recording import RecordingError, Truth, open_recording
 from tracking.frames import ZoneFrame
@@ -100,7 +101,7 @@ def run_recording(path: Path, estimator: str, calibration_path: Path | None) -> 
         raise CliError(f"{path}: {exc}") from None
     spent = 0.0
     try:
-        for step in paired_steps(rec, rec.header.sensor_ids):
+        for step in paired_steps(reading(rec, "evaluating"), rec.header.sensor_ids):
             start = time.perf_counter()
             result = pipeline.process(step.frames, step.t_s)
             spent += time.perf_counter() - start

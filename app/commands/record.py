@@ -21,7 +21,8 @@ from typing import Any
 
 from app.commands._common import add_config_options, settings_from_args
 from app.commands.simulate import check_choice, check_out, check_seconds
-from app.errors import CliError
+from app.console.progress import Ticker, progress
+from app.errors import EXIT_INTERRUPTED, CliError
 
 log = logging.getLogger(__name__)
 
@@ -77,14 +78,39 @@ def _record(args: argparse.Namespace) -> int:
     settings = loaded.settings
     clock = _Clock()
     firmware = _firmware(settings)
+    upload = _UploadBar(firmware)
     if args.sim is None:
         from app.service.sources import chip_sources
 
-        sources = chip_sources(settings, firmware)
+        sources = chip_sources(settings, firmware, upload_progress=upload)
         rig, meta, truth = settings.rig(), {"source": "live"}, None
     else:
-        sources, rig, meta, truth = _sim_sources(args, settings, firmware, clock)
-    return _run(args, settings.ranging_hz, rig, meta, sources, clock, truth)
+        sources, rig, meta, truth = _sim_sources(args, settings, firmware, clock, upload)
+    return _run(args, settings.ranging_hz, rig, meta, sources, clock, truth, upload)
+
+
+class _UploadBar:
+    """The driver's firmware-upload progress, drawn on the bar of the sensor being started.
+
+    The chip forgets its firmware at every power-up, so each start uploads it again: about
+    1 s per sensor at 1 MHz I2C, 9 s at the Pi's default 100 kHz.
+    """
+
+    def __init__(self, firmware: Any) -> None:
+        image = getattr(firmware, "image", None)
+        self.total_bytes = None if image is None else len(image)
+        self.bar = Ticker(None, None)
+
+    def __call__(self, done: int, total: int) -> None:
+        self.bar.update(done)
+
+    def open(self, source: Any, resolution: int, ranging_hz: int) -> None:
+        """``source.open`` with a bar for its firmware upload."""
+        with progress(f"starting {source.sensor_id}: firmware upload", self.total_bytes,
+                      unit="kB") as bar:
+            self.bar = bar
+            source.open(resolution, ranging_hz)
+        self.bar = Ticker(None, None)
 
 
 def _firmware(settings: Any) -> Any:
@@ -97,7 +123,8 @@ def _firmware(settings: Any) -> Any:
         raise CliError(str(exc)) from None
 
 
-def _sim_sources(args: argparse.Namespace, settings: Any, firmware: Any, clock: _Clock
+def _sim_sources(args: argparse.Namespace, settings: Any, firmware: Any, clock: _Clock,
+                 upload: Callable[[int, int], None]
                  ) -> tuple[dict[str, Any], Any, dict[str, Any], Callable[[float], Any]]:
     from app.service.sources import ChipSource
     from drivers.emulator import EmulatedBus
@@ -119,7 +146,8 @@ def _sim_sources(args: argparse.Namespace, settings: Any, firmware: Any, clock: 
         def make(bus: Any = bus, sid: str = sid) -> Any:
             return VL53L7CX(bus, 0x29, bus_label=f"sim-{sid}", firmware=firmware)
 
-        sources[sid] = ChipSource(sid, make, integration_time_ms=settings.integration_time_ms)
+        sources[sid] = ChipSource(sid, make, integration_time_ms=settings.integration_time_ms,
+                                  upload_progress=upload)
     rig = Rig(scene.rig.sensors, settings.resolution, scen.target_radius_mm,
               scene.rig.distance_model)
     meta = {**scen.meta, "source": "sim (emulated chips through the driver)"}
@@ -127,14 +155,15 @@ def _sim_sources(args: argparse.Namespace, settings: Any, firmware: Any, clock: 
 
 
 def _run(args: argparse.Namespace, ranging_hz: int, rig: Any, meta: dict[str, Any],
-         sources: dict[str, Any], clock: _Clock, truth: Callable[[float], Any] | None) -> int:
+         sources: dict[str, Any], clock: _Clock, truth: Callable[[float], Any] | None,
+         upload: _UploadBar) -> int:
     from drivers.recording import RecordingHeader
 
     opened = []
     try:
         for sid, source in sources.items():
             try:
-                source.open(rig.resolution, ranging_hz)
+                upload.open(source, rig.resolution, ranging_hz)
             except Exception as exc:
                 hint = "" if truth is not None else ("; check the wiring and that I2C is "
                                                      "enabled, or record the simulated rig "
@@ -152,7 +181,8 @@ def _run(args: argparse.Namespace, ranging_hz: int, rig: Any, meta: dict[str, An
         for th in threads:
             th.start()
         header = RecordingHeader.from_rig(rig, ranging_hz, meta)
-        counts = _write(args.out, header, items, len(threads), t0, truth)
+        with progress(f"recording {args.out.name}", args.seconds, unit="s") as bar:
+            counts = _write(args.out, header, items, len(threads), t0, truth, bar)
         stop.set()
         for th in threads:
             th.join(timeout=2.0)
@@ -162,11 +192,15 @@ def _run(args: argparse.Namespace, ranging_hz: int, rig: Any, meta: dict[str, An
                 source.close()
             except Exception as exc:  # a failing stop must not lose the file
                 log.debug("closing %s: %s", getattr(source, "sensor_id", "?"), exc)
-    frames, truths, errors = counts
-    if errors:
-        raise CliError(f"{args.out}: recording stopped early: {errors[0]}")
-    print(f"{args.out}: {frames} frames from {len(opened)} sensors in {args.seconds:g} s"
-          + (f" and {truths} truth lines" if truth is not None else ""))
+    truths = f" and {counts.truths} truth lines" if truth is not None else ""
+    if counts.errors:
+        raise CliError(f"{args.out}: recording stopped early: {counts.errors[0]}")
+    if counts.interrupted:  # a stop on request: the file is complete, just shorter
+        print(f"{args.out}: {counts.frames} frames from {len(opened)} sensors in "
+              f"{counts.seconds:.1f} s{truths} (stopped by Ctrl-C)")
+        return EXIT_INTERRUPTED
+    print(f"{args.out}: {counts.frames} frames from {len(opened)} sensors in "
+          f"{args.seconds:g} s{truths}")
     return 0
 
 
@@ -185,30 +219,51 @@ def _reader(source: Any, items: queue.Queue[Any], stop: threading.Event,
         items.put(None)
 
 
+@dataclasses.dataclass
+class _Written:
+    """What :func:`_write` put in the file, and why it stopped."""
+
+    frames: int = 0
+    truths: int = 0
+    seconds: float = 0.0
+    errors: list[str] = dataclasses.field(default_factory=list)
+    interrupted: bool = False
+
+
 def _write(path: Any, header: Any, items: queue.Queue[Any], n_readers: int, t0: float,
-           truth: Callable[[float], Any] | None) -> tuple[int, int, list[str]]:
+           truth: Callable[[float], Any] | None, bar: Ticker) -> _Written:
+    """Write frames (and truth changes) until every reader is done or Ctrl-C is pressed.
+
+    Ctrl-C ends the recording early: what was recorded stays in a complete, closed file.
+    """
     from drivers.recording import RecordingWriter
 
+    out = _Written()
     seq: dict[str, int] = {}
-    errors: list[str] = []
     last: Any = "unset"
     done = 0
     with RecordingWriter(path, header) as writer:
-        while done < n_readers:
-            item = items.get()
-            if item is None:
-                done += 1
-                continue
-            if isinstance(item, Exception):
-                errors.append(str(item))
-                continue
-            t_rec = max(0.0, item.t_s - t0)
-            if truth is not None:
-                now = truth(t_rec)
-                if last == "unset" or now != last:
-                    writer.truth(t_rec, *(now if now is not None else (None,)))
-                    last = now
-            k = seq.get(item.sensor_id, 0)
-            seq[item.sensor_id] = k + 1
-            writer.frame(dataclasses.replace(item, t_s=t_rec, seq=k))
-        return writer.frames_written, writer.truths_written, errors
+        try:
+            while done < n_readers:
+                item = items.get()
+                if item is None:
+                    done += 1
+                    continue
+                if isinstance(item, Exception):
+                    out.errors.append(str(item))
+                    continue
+                t_rec = max(0.0, item.t_s - t0)
+                if truth is not None:
+                    now = truth(t_rec)
+                    if last == "unset" or now != last:
+                        writer.truth(t_rec, *(now if now is not None else (None,)))
+                        last = now
+                k = seq.get(item.sensor_id, 0)
+                seq[item.sensor_id] = k + 1
+                writer.frame(dataclasses.replace(item, t_s=t_rec, seq=k))
+                out.seconds = t_rec
+                bar.update(t_rec)
+        except KeyboardInterrupt:
+            out.interrupted = True
+        out.frames, out.truths = writer.frames_written, writer.truths_written
+    return out

@@ -13,7 +13,8 @@ from pathlib import Path
 from typing import Any
 
 from app.config import RANGING_HZ_LIMITS
-from app.errors import CliError
+from app.console.progress import progress
+from app.errors import EXIT_INTERRUPTED, CliError
 
 MAX_SECONDS = 24 * 3600.0
 
@@ -117,11 +118,17 @@ def _simulate(args: argparse.Namespace) -> int:
         Rig(rig.sensors, resolution, scen.target_radius_mm, rig.distance_model), hz, scen.meta)
     seconds = scen.duration_s if args.seconds is None else args.seconds
     try:
-        with RecordingWriter(args.out, header) as writer:
+        with progress(f"simulating {args.scenario}", seconds, unit="s") as bar, \
+                RecordingWriter(args.out, header) as writer:
             for item in scen.items(seconds):
                 writer.item(item)
+                bar.update(item.t_s)
     except OSError as exc:
         raise CliError(f"{args.out}: cannot write: {exc.strerror or exc}") from None
+    except KeyboardInterrupt:
+        args.out.unlink(missing_ok=True)
+        raise CliError(f"interrupted; removed the unfinished {args.out}",
+                       exit_code=EXIT_INTERRUPTED) from None
     print(f"{args.out}: {writer.frames_written} frames ({len(rig.sensors)} sensors, "
           f"{resolution} zones, {hz:g} Hz, {seconds:g} s) and {writer.truths_written} truth "
           f"lines; scenario {args.scenario}, lighting {scen.meta['lighting']}, seed {args.seed}")

@@ -63,8 +63,11 @@ class ChipSource:
     def __init__(self, sensor_id: str, make_driver: Callable[[], Any], *,
                  integration_time_ms: int | None = None, target_order: str | None = None,
                  monotonic: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], None] = time.sleep) -> None:
+                 sleep: Callable[[float], None] = time.sleep,
+                 upload_progress: Callable[[int, int], None] | None = None) -> None:
         self.sensor_id = sensor_id
+        self._upload_progress = upload_progress
+        """``(bytes_done, bytes_total)`` during each firmware upload (``record``'s bar)."""
         self.bytes_per_frame: int | None = None
         self._make_driver = make_driver
         self._integration_time_ms = integration_time_ms
@@ -83,7 +86,10 @@ class ChipSource:
             self._close_quietly()
             driver = self._make_driver()
             try:
-                driver.init()
+                if self._upload_progress is None:
+                    driver.init()
+                else:
+                    driver.init(progress=self._upload_progress)
             except FirmwareError as exc:  # the image itself is wrong: no retry fixes that
                 raise SourceFatal(str(exc)) from exc
             driver.set_resolution(resolution)
@@ -283,7 +289,9 @@ def open_gpiod_lpn(cfg: Any) -> Any:
 def chip_sources(settings: Settings, firmware: Any, *,
                  open_bus: Callable[[int], Any] = open_i2c_bus,
                  open_lpn: Callable[[Any], Any] = open_gpiod_lpn,
-                 pool: BusPool | None = None) -> dict[str, FrameSource]:
+                 pool: BusPool | None = None,
+                 upload_progress: Callable[[int, int], None] | None = None
+                 ) -> dict[str, FrameSource]:
     """Real sensors: one shared bus object per I2C bus, the driver on top.
 
     Sensors with an ``lpn_gpio`` are moved to their configured address at every
@@ -302,7 +310,8 @@ def chip_sources(settings: Settings, firmware: Any, *,
             return VL53L7CX(bus, cfg.address, bus_label=str(cfg.bus), firmware=firmware)
 
         sources[cfg.id] = ChipSource(cfg.id, make,
-                                     integration_time_ms=settings.integration_time_ms)
+                                     integration_time_ms=settings.integration_time_ms,
+                                     upload_progress=upload_progress)
     return sources
 
 
