@@ -12,7 +12,9 @@ import os
 import re
 import tomllib
 from collections.abc import Mapping
+from contextvars import ContextVar
 from dataclasses import dataclass
+from importlib import resources
 from pathlib import Path
 from typing import Any, Literal
 
@@ -25,13 +27,21 @@ from pydantic import (
     field_validator,
     model_validator,
 )
-from pydantic_settings import BaseSettings, EnvSettingsSource, SettingsConfigDict
+from pydantic_settings import (
+    BaseSettings,
+    EnvSettingsSource,
+    PydanticBaseSettingsSource,
+    SettingsConfigDict,
+)
 
+from app.config_problems import readable_problems
 from drivers.registers import FREQ_LIMITS_HZ
 from tracking.geometry import Rig, SensorPose
 
 ENV_PREFIX = "TOF_TRACKER_"
 DEFAULT_CONFIG_PATHS = (Path("tof-tracker.toml"), Path("/etc/tof-tracker/config.toml"))
+EXAMPLE_CONFIG = "tof-tracker.example.toml"
+"""The commented example, package data of ``app`` (``tof-tracker config init`` writes it)."""
 RANGING_HZ_LIMITS = FREQ_LIMITS_HZ
 """Ranging frequency the chip allows per zone count (ST user manual; defined by the driver)."""
 
@@ -132,6 +142,18 @@ class Settings(BaseSettings):
     log_level: Literal["debug", "info", "warning", "error"] = "info"
     log_format: Literal["text", "json"] = "text"
 
+    @classmethod
+    def settings_customise_sources(cls, settings_cls: type[BaseSettings],
+                                   init_settings: PydanticBaseSettingsSource,
+                                   env_settings: PydanticBaseSettingsSource,
+                                   dotenv_settings: PydanticBaseSettingsSource,
+                                   file_secret_settings: PydanticBaseSettingsSource
+                                   ) -> tuple[PydanticBaseSettingsSource, ...]:
+        """Validate exactly the values given: :func:`load_settings` merges the environment
+        itself (so it knows each value's source), and ``config check FILE`` checks the file
+        alone, whatever ``TOF_TRACKER_*`` variables are set."""
+        return (init_settings,)
+
     @field_validator("resolution", mode="before")
     @classmethod
     def _resolution_is_zone_count(cls, value: Any) -> Any:
@@ -150,50 +172,11 @@ class Settings(BaseSettings):
 
     @model_validator(mode="after")
     def _consistent(self) -> Settings:
-        low, high = RANGING_HZ_LIMITS[self.resolution]
-        if not low <= self.ranging_hz <= high:
-            grid = "4x4" if self.resolution == 16 else "8x8"
-            raise ValueError(
-                f"ranging_hz = {self.ranging_hz}: at resolution {self.resolution} ({grid}) "
-                f"the chip allows {low}-{high} Hz"
-            )
-        ids = [s.id for s in self.sensors]
-        dupes = sorted({i for i in ids if ids.count(i) > 1})
-        if dupes:
-            raise ValueError(f"sensors: id {dupes[0]!r} is used twice; each sensor needs its "
-                             "own id")
-        for bus in sorted({s.bus for s in self.sensors}):
-            group = [s for s in self.sensors if s.bus == bus]
-            if len(group) < 2:
-                continue
-            addrs = [s.address for s in group]
-            dup = next((a for a in addrs if addrs.count(a) > 1), None)
-            if dup is not None:
-                names = [s.id for s in group if s.address == dup]
-                raise ValueError(
-                    f"sensors: {names[0]!r} and {names[1]!r} share bus {bus} address "
-                    f"0x{dup:02x}; give each sensor on a shared bus its own address (one may "
-                    "keep 0x29), or put them on separate buses")
-            no_lpn = [s.id for s in group if s.lpn_gpio is None]
-            if no_lpn:
-                raise ValueError(
-                    f"sensors: {no_lpn[0]!r} shares bus {bus} but has no lpn_gpio; every chip "
-                    "answers at 0x29 after power-up, so each sensor on a shared bus needs an "
-                    "LPn line to be moved to its address (or give each sensor its own bus)")
-        pins = [(s.gpio_chip, s.lpn_gpio) for s in self.sensors if s.lpn_gpio is not None]
-        pin_dup = next((p for p in pins if pins.count(p) > 1), None)
-        if pin_dup is not None:
-            raise ValueError(f"sensors: lpn_gpio {pin_dup[1]} on {pin_dup[0]} is used twice; "
-                             "each sensor needs its own LPn line")
-        if not 1 <= len(self.sensors) <= 4:
-            raise ValueError(f"sensors: {len(self.sensors)} configured, 1 to 4 are supported")
-        if self.port == self.viser_port:
-            raise ValueError(f"viser_port = {self.viser_port}: must differ from port")
-        if 1000 / self.ranging_hz < self.integration_time_ms:
-            raise ValueError(
-                f"integration_time_ms = {self.integration_time_ms}: longer than one frame at "
-                f"{self.ranging_hz} Hz ({1000 / self.ranging_hz:.0f} ms)"
-            )
+        if not _CHECK_CONSISTENCY.get():
+            return self
+        problems = consistency_problems(self)
+        if problems:  # one line each: all of them are reported, not only the first
+            raise ValueError("\n".join(problems))
         return self
 
     def rig(self) -> Rig:
@@ -214,6 +197,81 @@ class Settings(BaseSettings):
         if self.auth_token is not None:
             data["auth_token"] = "***"
         return data
+
+
+_CHECK_CONSISTENCY: ContextVar[bool] = ContextVar("check_consistency", default=True)
+"""False while :func:`_problems_between_the_rest` validates the fields only.
+
+A context variable, not pydantic's validation context: BaseSettings validates through its
+own ``__init__``, which does not pass that context on.
+"""
+
+
+def consistency_problems(s: Settings, unusable: frozenset[str] = frozenset(),
+                         sensor_count: int | None = None) -> list[str]:
+    """Problems between settings that are each valid on their own, one line each.
+
+    ``unusable`` names settings that failed their own validation: checks involving them are
+    skipped, so that a default standing in for a bad value cannot raise a false alarm.
+    ``sensor_count`` is the number of ``[[sensors]]`` given, when some were left out of ``s``
+    for their own errors.
+    """
+    problems: list[str] = []
+
+    def usable(*names: str) -> bool:
+        return not unusable.intersection(names)
+
+    if usable("resolution", "ranging_hz"):
+        low, high = RANGING_HZ_LIMITS[s.resolution]
+        if not low <= s.ranging_hz <= high:
+            grid = "4x4" if s.resolution == 16 else "8x8"
+            problems.append(f"ranging_hz = {s.ranging_hz}: at resolution {s.resolution} "
+                            f"({grid}) the chip allows {low}-{high} Hz")
+    if usable("sensors"):
+        problems += _sensor_problems(s.sensors, len(s.sensors) if sensor_count is None
+                                     else sensor_count)
+    if usable("port", "viser_port") and s.port == s.viser_port:
+        problems.append(f"viser_port = {s.viser_port}: must differ from port")
+    if usable("ranging_hz", "integration_time_ms") and s.ranging_hz > 0 and \
+            1000 / s.ranging_hz < s.integration_time_ms:
+        problems.append(f"integration_time_ms = {s.integration_time_ms}: longer than one frame "
+                        f"at {s.ranging_hz} Hz ({1000 / s.ranging_hz:.0f} ms)")
+    return problems
+
+
+def _sensor_problems(sensors: list[SensorConfig], count: int) -> list[str]:
+    """Ids, shared buses and LPn lines: what makes a set of sensors unusable together."""
+    problems = []
+    ids = [s.id for s in sensors]
+    for dupe in sorted({i for i in ids if ids.count(i) > 1}):
+        problems.append(f"sensors: id {dupe!r} is used twice; each sensor needs its own id")
+    for bus in sorted({s.bus for s in sensors}):
+        group = [s for s in sensors if s.bus == bus]
+        if len(group) < 2:
+            continue
+        addrs = [s.address for s in group]
+        for dup in sorted({a for a in addrs if addrs.count(a) > 1}):
+            names = [s.id for s in group if s.address == dup]
+            problems.append(
+                f"sensors: {names[0]!r} and {names[1]!r} share bus {bus} address 0x{dup:02x}; "
+                "give each sensor on a shared bus its own address (one may keep 0x29), or "
+                "put them on separate buses")
+        no_lpn = [s.id for s in group if s.lpn_gpio is None]
+        if no_lpn:
+            who = " and ".join(repr(i) for i in no_lpn)
+            verb = "shares" if len(no_lpn) == 1 else "share"
+            has = "has" if len(no_lpn) == 1 else "have"
+            problems.append(
+                f"sensors: {who} {verb} bus {bus} but {has} no lpn_gpio; every chip answers "
+                "at 0x29 after power-up, so each sensor on a shared bus needs an LPn line to "
+                "be moved to its address (or give each sensor its own bus)")
+    pins = [(s.gpio_chip, s.lpn_gpio) for s in sensors if s.lpn_gpio is not None]
+    for chip, pin in sorted({p for p in pins if pins.count(p) > 1}, key=str):
+        problems.append(f"sensors: lpn_gpio {pin} on {chip} is used twice; each sensor needs "
+                        "its own LPn line")
+    if not 1 <= count <= 4:
+        problems.append(f"sensors: {count} configured, 1 to 4 are supported")
+    return problems
 
 
 @dataclass(frozen=True)
@@ -245,6 +303,19 @@ def find_config_file(explicit: Path | None) -> Path | None:
     return None
 
 
+def searched_config_paths() -> list[Path]:
+    """Where :func:`find_config_file` looks without ``--config``, in order (absolute)."""
+    env = os.environ.get(ENV_PREFIX + "CONFIG")
+    if env:
+        return [Path(env).absolute()]
+    return [p.absolute() for p in DEFAULT_CONFIG_PATHS]
+
+
+def example_config() -> str:
+    """The commented example configuration shipped with the package (``config init``)."""
+    return (resources.files("app") / EXAMPLE_CONFIG).read_text(encoding="utf-8")
+
+
 def read_toml(path: Path) -> dict[str, Any]:
     """Parse a config file, turning syntax errors into a ConfigError with the position."""
     try:
@@ -266,19 +337,22 @@ def _env_values() -> dict[str, Any]:
     return {k: v for k, v in values.items() if k != "config"}
 
 
-def _apply_baseline(merged: dict[str, Any], sources: dict[str, str]) -> None:
-    """``baseline_mm`` places the default right sensor; explicit sensors must agree with it."""
+def _apply_baseline(merged: dict[str, Any], sources: Mapping[str, str]) -> list[str]:
+    """``baseline_mm`` places the default right sensor; explicit sensors must agree with it.
+
+    Returns the problem (if any) rather than raising, so it is reported with all others.
+    """
     if "baseline_mm" not in merged:
-        return
+        return []
     try:
         base = float(merged["baseline_mm"])
     except (TypeError, ValueError):
-        return  # field validation reports the bad value with its name
+        return []  # field validation reports the bad value with its name
     if not 0 < base <= 10_000:
-        return
+        return []
     if "sensors" not in merged:
         merged["sensors"] = [s.model_dump() for s in paper_sensors(base)]
-        return
+        return []
     sensors = merged["sensors"]
     if isinstance(sensors, list) and len(sensors) >= 2 and all(isinstance(s, dict)
                                                                for s in sensors[:2]):
@@ -287,36 +361,79 @@ def _apply_baseline(merged: dict[str, Any], sources: dict[str, str]) -> None:
             dx = float(b.get("x_mm", 0.0)) - float(a.get("x_mm", 0.0))
             dy = float(b.get("y_mm", 0.0)) - float(a.get("y_mm", 0.0))
         except (TypeError, ValueError):
-            return
+            return []
         apart = (dx * dx + dy * dy) ** 0.5
         if abs(apart - base) > 1.0:
-            raise ConfigError([
-                f"baseline_mm = {base:g} (from {sources.get('baseline_mm')}) disagrees with the "
-                f"sensors, which are {apart:.0f} mm apart; set one of them, not both"
-            ])
+            origin = sources.get("baseline_mm")
+            where = f" (from {origin})" if origin else ""
+            return [f"baseline_mm = {base:g}{where} disagrees with the sensors, which are "
+                    f"{apart:.0f} mm apart; set one of them, not both"]
+    return []
 
 
-def format_validation_error(exc: ValidationError, sources: Mapping[str, str]) -> list[str]:
-    """One line per problem: field, offending value, what is allowed, and its source."""
-    problems = []
-    for err in exc.errors():
-        loc = [str(p) for p in err["loc"]]
-        field = ".".join(loc) if loc else ""
-        msg = err["msg"].removeprefix("Value error, ")
-        top = loc[0] if loc else ""
-        origin = sources.get(top)
-        where = f" (from {origin})" if origin and origin != "default" else ""
-        if err["type"] == "extra_forbidden":
-            problems.append(f"{field}: unknown setting{where}; see tof-tracker.example.toml "
-                            "for the valid names")
+def format_validation_error(exc: ValidationError, sources: Mapping[str, str],
+                            data: Any = None) -> list[str]:
+    """One line per problem: where (``sensors[right].address``), the value as the file
+    writes it, what is allowed, and which source it came from."""
+    return readable_problems(exc.errors(), data, Settings, sources)
+
+
+def _unusable(errors: list[Any]) -> tuple[set[str], set[int]]:
+    """The top-level settings and the ``[[sensors]]`` entries that failed on their own."""
+    keys: set[str] = set()
+    sensors: set[int] = set()
+    for err in errors:
+        loc = err["loc"]
+        if not loc:
             continue
-        if not field:  # model-level checks already name their field
-            problems.append(msg)
-            continue
-        value = err.get("input")
-        shown = "" if isinstance(value, dict | list) else f" = {value!r}"
-        problems.append(f"{field}{shown}: {msg}{where}")
-    return problems
+        if loc[0] == "sensors" and len(loc) >= 2 and isinstance(loc[1], int):
+            sensors.add(loc[1])
+        else:
+            keys.add(str(loc[0]))
+    return keys, sensors
+
+
+def _problems_between_the_rest(merged: Mapping[str, Any], errors: list[Any]) -> list[str]:
+    """The cross-setting problems among the values that passed their own checks.
+
+    pydantic runs the model-level checks only once every field is valid, which would report
+    a file's problems in rounds. Here the failed values are left out (defaults stand in)
+    and the checks that involve none of them run now.
+    """
+    keys, bad_sensors = _unusable(errors)
+    if not keys and not bad_sensors:
+        return []
+    rest = {k: v for k, v in merged.items() if k not in keys}
+    count = None
+    if bad_sensors and isinstance(rest.get("sensors"), list):
+        count = len(rest["sensors"])
+        rest["sensors"] = [s for i, s in enumerate(rest["sensors"]) if i not in bad_sensors]
+        if not rest["sensors"]:
+            keys.add("sensors")
+            del rest["sensors"]
+    token = _CHECK_CONSISTENCY.set(False)
+    try:
+        partial = Settings.model_validate(rest)
+    except ValidationError:
+        return []
+    finally:
+        _CHECK_CONSISTENCY.reset(token)
+    return consistency_problems(partial, frozenset(keys), count)
+
+
+def _validate(merged: dict[str, Any], sources: Mapping[str, str]) -> Settings:
+    """Validate merged values, or raise ConfigError listing every problem at once."""
+    problems = _apply_baseline(merged, sources)
+    try:
+        settings = Settings.model_validate(merged)
+    except ValidationError as exc:
+        errors = exc.errors()
+        problems += format_validation_error(exc, sources, merged)
+        problems += _problems_between_the_rest(merged, errors)
+        raise ConfigError(problems) from None
+    if problems:
+        raise ConfigError(problems)
+    return settings
 
 
 def load_settings(
@@ -343,11 +460,7 @@ def load_settings(
         for key, value in values.items():
             merged[key] = value
             sources[key] = name
-    _apply_baseline(merged, sources)
-    try:
-        settings = Settings.model_validate(merged)
-    except ValidationError as exc:
-        raise ConfigError(format_validation_error(exc, sources)) from None
+    settings = _validate(merged, sources)
     full = {name: sources.get(name, "default") for name in Settings.model_fields}
     if "baseline_mm" in sources and "sensors" not in sources:
         full["sensors"] = "default (right sensor placed at baseline_mm)"
@@ -360,12 +473,12 @@ def _bare_settings(**values: Any) -> Settings:
 
 
 def validate_config_file(path: Path) -> Settings:
-    """Validate one TOML file on its own (``tof-tracker config check``)."""
+    """Validate one TOML file on its own (``tof-tracker config check``).
+
+    Every problem is reported at once, each line starting with the file's name.
+    """
     values = read_toml(path)
-    sources = dict.fromkeys(values, str(path))
-    merged = dict(values)
-    _apply_baseline(merged, sources)
     try:
-        return Settings.model_validate(merged)
-    except ValidationError as exc:
-        raise ConfigError(format_validation_error(exc, sources)) from None
+        return _validate(dict(values), {})
+    except ConfigError as exc:
+        raise ConfigError([f"{path}: {problem}" for problem in exc.problems]) from None

@@ -54,3 +54,9 @@ def test_bench_json_is_one_object_with_median_and_p95():
 def test_bench_unknown_name_is_refused():
     out = run_cli("bench", "--only", "nope")
     assert out.returncode == 2 and "unknown benchmark 'nope'" in out.stderr
+
+
+def test_verbose_flag_works_after_the_sub_command_too():
+    out = run_cli("config", "show", "-v")
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.startswith("# config file:")

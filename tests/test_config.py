@@ -43,7 +43,7 @@ def test_address_outside_7bit_range_is_refused_with_field_and_value():
     with pytest.raises(ConfigError) as info:
         load(sensors=[{"id": "a", "address": "0x80"}])
     assert info.value.problems == [
-        "sensors.0.address = '0x80': must be a 7-bit address from 0x08 to 0x77 "
+        "sensors[a].address = 0x80: must be a 7-bit address from 0x08 to 0x77 "
         "(from command line)"]
 
 
@@ -104,7 +104,7 @@ def test_config_check_cli_reports_bad_file_and_exits_nonzero(tmp_path: Path, cap
 
 
 def test_config_check_accepts_the_example_file(capsys):
-    example = Path(__file__).resolve().parent.parent / "tof-tracker.example.toml"
+    example = Path(__file__).resolve().parent.parent / "app" / "tof-tracker.example.toml"
     assert main(["config", "check", str(example)]) == 0
     assert "OK" in capsys.readouterr().out
 

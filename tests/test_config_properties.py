@@ -42,7 +42,9 @@ def test_address_accepted_exactly_in_7bit_range(address: int):
         try:
             load(values)
         except ConfigError as exc:
-            assert exc.problems[0].startswith("sensors.0.address")
+            # the sensor by its id, the address as a TOML file writes it
+            shown = f"0x{address:02x}" if address >= 0 else str(address)
+            assert exc.problems[0].startswith(f"sensors[only].address = {shown}: ")
         else:
             raise AssertionError(f"address {address:#x} accepted")
 
