@@ -334,13 +334,21 @@ if printf '%s' "$shown" | grep -q '/etc/tof-tracker/config.toml' \
 else
   fail "mounted config not used; config show said: $(printf '%s' "$shown" | head -5)"
 fi
-# 2) the firmware ships in the image;
+# 2) the commented example config ships in the package (pip install ., not a source tree)
+# and passes its own check;
+if ex=$(docker run --rm --entrypoint sh "$IMG" -c \
+        'tof-tracker config init /tmp/example.toml && tof-tracker config check /tmp/example.toml' 2>&1); then
+  pass "config init in the image: $(printf '%s\n' "$ex" | tail -1)"
+else
+  fail "config init / check of the shipped example failed in the image: $ex"
+fi
+# 3) the firmware ships in the image;
 if fw=$(docker run --rm "$IMG" firmware status 2>&1); then
   pass "firmware status in the image: $(printf '%s\n' "$fw" | grep -m1 'in use' | tr -s ' ')"
 else
   fail "firmware status failed in the image: $fw"
 fi
-# 3) --device plus --group-add <numeric gid> lets the non-root user open the bus node. There
+# 4) --device plus --group-add <numeric gid> lets the non-root user open the bus node. There
 # is no I2C in this kernel, so a stand-in character device (the null device's numbers) with
 # the Pi's ownership (root:i2c, 0660) takes /dev/i2c-1's place.
 GID_I2C=4242

@@ -67,8 +67,8 @@ target=$SOURCE
 say "config $ETC"
 install -d -m 0755 "$ETC"
 if [ ! -e "$ETC/config.toml" ]; then
-  [ -f "$REPO/tof-tracker.example.toml" ] || die "no tof-tracker.example.toml next to $HERE"
-  install -m 0644 "$REPO/tof-tracker.example.toml" "$ETC/config.toml"
+  "$VENV/bin/tof-tracker" config init "$ETC/config.toml"
+  chmod 0644 "$ETC/config.toml"
   say "wrote $ETC/config.toml from the example: check the [[sensors]] poses and buses"
 fi
 "$VENV/bin/tof-tracker" config check "$ETC/config.toml"
