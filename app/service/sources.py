@@ -316,11 +316,13 @@ def chip_sources(settings: Settings, firmware: Any, *,
 
 
 SIM_STATIC_TARGET_MM = (470.0, 500.0)
-"""Where the sim's target stands when the ``walk`` scenario is unavailable."""
+"""Where the sim's target stands when the demo scenario is unavailable."""
+SIM_DEMO_SCENARIO = "demo"
+"""What ``serve --sim`` shows: a target walked around the frame, with an empty stretch."""
 
 
 def sim_scene(settings: Settings) -> tuple[Any, float | None]:
-    """The shared simulated scene: the looping ``walk`` demo, else a static target.
+    """The shared simulated scene: the looping demo scenario, else a static target.
 
     Returns the scene and the scenario's duration (None for a static scene).
     """
@@ -328,12 +330,12 @@ def sim_scene(settings: Settings) -> tuple[Any, float | None]:
     from drivers.sim.scene import Scene
 
     try:
-        scen = make_scenario("walk", resolution=settings.resolution,
-                            ranging_hz=settings.ranging_hz)
+        scen = make_scenario(SIM_DEMO_SCENARIO, resolution=settings.resolution,
+                             ranging_hz=settings.ranging_hz)
         return scen.scene, float(scen.duration_s)
     except (KeyError, ValueError, AttributeError) as exc:
-        log.warning("sim: no 'walk' scenario (%s); using a static target at %s", exc,
-                    SIM_STATIC_TARGET_MM)
+        log.warning("sim: no %r scenario (%s); using a static target at %s",
+                    SIM_DEMO_SCENARIO, exc, SIM_STATIC_TARGET_MM)
         return Scene.paper_rig(target_xy_mm=SIM_STATIC_TARGET_MM), None
 
 

@@ -169,3 +169,72 @@ def person_crossings(seed: int, duration_s: float, frame_mm: tuple[float, float,
         t_est += length / speed_mm_s + sum(visit_pauses)
     times, xs, ys = timed_path(points, speed_mm_s, pauses_s=pauses)
     return Waypoints(tuple(times), tuple(xs), tuple(ys), label=label, inside=frame_mm)
+
+
+EDGE_STOP_S = 0.6
+"""How long the demo's target stands at the open side before it goes."""
+
+
+def demo_walk(seed: int, duration_s: float, frame_mm: tuple[float, float, float, float],
+              empty_s: float = 4.0, speed_mm_s: tuple[float, float] = (250.0, 450.0),
+              margin_mm: float = 200.0, label: str = "demo") -> Waypoints:
+    """The ``serve --sim`` demo: someone carrying the target around the frame.
+
+    The frame is empty for ``empty_s`` (the dashboard's "no target" state, and what the
+    service's background model learns from), then the target comes in through the open
+    (+y) side, walks from spot to spot at a walking pace with short stops, walks back to
+    the open side, and is lifted away there half a second before ``duration_s``. The
+    spots keep ``margin_mm`` from the boards, where both sensors see the target well.
+    Positions change smoothly (no jumps between frames), and a looping clock restarts on
+    the empty frame.
+    """
+    rng = np.random.default_rng([seed, 0xDE30])
+    x0, y0, x1, y1 = frame_mm
+    outside = y1 + 60.0  # comes in from just beyond the open side
+    edge = y1 - 40.0  # and is taken away standing at it, still inside the frame
+    leave_by = duration_s - 0.5 - EDGE_STOP_S
+
+    def next_spot(here: tuple[float, float]) -> tuple[float, float]:
+        spot = here
+        for _ in range(20):  # a visible walk away, not a shuffle on the spot
+            spot = (float(rng.uniform(x0 + margin_mm, x1 - margin_mm)),
+                    float(rng.uniform(y0 + margin_mm, y1 - margin_mm)))
+            if math.hypot(spot[0] - here[0], spot[1] - here[1]) >= 250.0:
+                break
+        return spot
+
+    points = [(float(rng.uniform(x0 + margin_mm, x1 - margin_mm)), outside)]
+    speeds: list[float] = []
+    stops: list[float] = []
+    t = empty_s
+    while True:
+        spot, speed = next_spot(points[-1]), float(rng.uniform(*speed_mm_s))
+        walk_s = math.hypot(spot[0] - points[-1][0], spot[1] - points[-1][1]) / speed
+        stop_s = float(rng.uniform(0.5, 2.5))
+        if stops and t + walk_s + stop_s + (edge - spot[1]) / speed > leave_by:
+            break
+        points.append(spot)
+        speeds.append(speed)
+        stops.append(stop_s)
+        t += walk_s + stop_s
+    # the last stop lasts until it is time to walk to the edge, reached at leave_by
+    out_s = (edge - points[-1][1]) / speeds[-1]
+    stops[-1] += max(0.0, leave_by - t - out_s)
+    points.append((points[-1][0], edge))
+    speeds.append(speeds[-1])
+    times, xs, ys = [empty_s], [points[0][0]], [points[0][1]]
+    for i in range(1, len(points)):
+        (xa, ya), (xb, yb) = points[i - 1], points[i]
+        times.append(times[-1] + math.hypot(xb - xa, yb - ya) / speeds[i - 1])
+        xs.append(xb)
+        ys.append(yb)
+        if i < len(points) - 1:  # the stop at this spot
+            times.append(times[-1] + stops[i - 1])
+            xs.append(xb)
+            ys.append(yb)
+    # a moment standing at the open side before it is lifted away: the tracker's last
+    # velocity is then zero, so its coasting stays there instead of running on
+    times.append(times[-1] + EDGE_STOP_S)
+    xs.append(xs[-1])
+    ys.append(ys[-1])
+    return Waypoints(tuple(times), tuple(xs), tuple(ys), label=label, inside=frame_mm)

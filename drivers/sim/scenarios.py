@@ -18,7 +18,14 @@ import numpy as np
 
 from drivers.recording import Truth
 from drivers.registers import FREQ_LIMITS_HZ
-from drivers.sim.motion import Schedule, Segment, Still, person_crossings, random_walk
+from drivers.sim.motion import (
+    Schedule,
+    Segment,
+    Still,
+    demo_walk,
+    person_crossings,
+    random_walk,
+)
 from drivers.sim.scene import (
     LIGHTINGS,
     PERSON_RADIUS_MM,
@@ -117,6 +124,20 @@ def _walk(lighting: Lighting, seed: int, errors: Errors) -> tuple[Scene, float, 
             "stopping at random spots and walking out again; label null while outside")
 
 
+DEMO_LOOP_S = 60.0
+"""One lap of the ``serve --sim`` demo; the service's clock loops over it."""
+
+
+def _demo(lighting: Lighting, seed: int, errors: Errors) -> tuple[Scene, float, str]:
+    path = demo_walk(seed, DEMO_LOOP_S, frame_interior_mm())
+    return (Scene.paper_rig(lighting=lighting, seed=seed, sensor_errors=errors,
+                            targets=[SimTarget(path)]), DEMO_LOOP_S,
+            "the serve --sim demo: 4 s of empty frame, then the paper's target carried in "
+            "through the open side and from spot to spot at walking pace (0.25-0.45 m/s, "
+            "short stops), back to the open side and lifted away; in view 92 % of the "
+            "minute")
+
+
 def _static(lighting: Lighting, seed: int, errors: Errors) -> tuple[Scene, float, str]:
     target = SimTarget(Still(500.0, 500.0, "C"))
     return (Scene.paper_rig(lighting=lighting, seed=seed, sensor_errors=errors,
@@ -157,6 +178,7 @@ _BUILDERS: dict[str, tuple[Lighting, Callable[[Lighting, int, Errors],
     "empty": ("dark", _empty),
     "random-walk": ("dark", _random_walk),
     "two-targets": ("dark", _two_targets),
+    "demo": ("room", _demo),
 }
 SCENARIOS: tuple[str, ...] = tuple(_BUILDERS)
 
