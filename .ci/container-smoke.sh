@@ -238,11 +238,11 @@ fi
 # /api/position follows the walking demo target: valid positions inside the paper's frame
 # that change between reads a second apart. The frame's interior (drivers/sim/scene.py
 # frame_interior_mm, 940 mm baseline) is x -11..951 mm, y -25..975 mm; with 50 mm of slack
-# for the estimate's noise: x -61..1001, y -75..1025. The demo person enters and leaves
-# through the open side from y = 1800 mm (drivers/sim/motion.py person_crossings), so a valid
-# position beyond the open side (y up to 1850, x within the boards) is right but does not
-# count as inside; anything else (behind the sensors, through a side board, farther out)
-# fails. Reads go on (up to 20, 1.1 s apart) until two inside positions differ by 20 mm+.
+# for the estimate's noise: x -61..1001, y -75..1025. The demo target comes in through the
+# open side from just beyond it (drivers/sim/motion.py demo_walk), so a valid position beyond
+# the open side (y up to 1850, x within the boards) is right but does not count as inside;
+# anything else (behind the sensors, through a side board, farther out) fails. Reads go on
+# (up to 20, 1.1 s apart) until two inside positions differ by 20 mm+.
 judge_positions() {
   python3 -c '
 import json, math, sys
