@@ -11,7 +11,6 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
@@ -26,16 +25,6 @@ from app.web.main import create_app
 from drivers.recording import RecordingHeader, RecordingWriter
 from drivers.sim.scene import Scene
 from tracking.geometry import Rig
-
-
-@pytest.fixture(autouse=True)
-def _restore_logging() -> Iterator[None]:
-    """``main()`` installs a handler on the captured stderr; drop it after each test."""
-    root = logging.getLogger()
-    handlers, level = list(root.handlers), root.level
-    yield
-    root.handlers[:] = handlers
-    root.setLevel(level)
 
 
 def _args(**values: object) -> argparse.Namespace:

@@ -2,9 +2,7 @@
 
 from __future__ import annotations
 
-import logging
 import tomllib
-from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -38,16 +36,6 @@ lpn_gpio = 27
 [[sensors]]
 bus = 2
 """
-
-
-@pytest.fixture(autouse=True)
-def _restore_logging() -> Iterator[None]:
-    """``main()`` installs a handler on the captured stderr; drop it after each test."""
-    root = logging.getLogger()
-    handlers, level = list(root.handlers), root.level
-    yield
-    root.handlers[:] = handlers
-    root.setLevel(level)
 
 
 def _problems(capsys: pytest.CaptureFixture[str], path: Path) -> list[str]:
