@@ -41,15 +41,13 @@ class _Amount(ProgressColumn):
     def render(self, task: Task) -> Text:
         unit = str(task.fields.get("unit", ""))
         scale = 1000.0 if unit == "kB" else 1.0
-        done = task.completed / scale
         spec = ".1f" if unit == "s" else ".0f"
-        if task.total is None:
-            return Text(f"{done:{spec}} {unit}".rstrip())
-        return Text(f"{done:{spec}}/{task.total / scale:{spec}} {unit}".rstrip())
+        total = task.total or 0.0
+        return Text(f"{task.completed / scale:{spec}}/{total / scale:{spec}} {unit}".rstrip())
 
 
 class Ticker:
-    """What a command calls while it works: ``update(done)`` or ``advance(n)``."""
+    """What a command calls while it works: ``update(done)``."""
 
     def __init__(self, progress: Progress | None, task: TaskID | None, *,
                  refresh: bool = False) -> None:
@@ -57,30 +55,23 @@ class Ticker:
         self._task = task
         self._refresh = refresh
         self._done = 0.0
-        self._total: float | None = None
         self._shown_s = 0.0
 
     @property
     def done(self) -> float:
         return self._done
 
-    def update(self, done: float, *, total: float | None = None,
-               description: str | None = None) -> None:
-        """Set the amount done (and optionally a new total or description)."""
+    def update(self, done: float, *, description: str | None = None) -> None:
+        """Set the amount done (a new description is shown at once)."""
         self._done = done
         if self._progress is None or self._task is None:
             return
         now = time.monotonic()
-        changed = description is not None or (total is not None and total != self._total)
-        if not changed and now - self._shown_s < UPDATE_INTERVAL_S:
+        if description is None and now - self._shown_s < UPDATE_INTERVAL_S:
             return
         self._shown_s = now
-        self._total = self._total if total is None else total
-        self._progress.update(self._task, completed=done, total=total,
-                              description=description, refresh=self._refresh)
-
-    def advance(self, amount: float = 1.0) -> None:
-        self.update(self._done + amount)
+        self._progress.update(self._task, completed=done, description=description,
+                              refresh=self._refresh)
 
 
 def shows_bars(stream: TextIO | None = None) -> bool:
@@ -104,7 +95,7 @@ def progress(description: str, total: float | None, *, unit: str = "",
              stream: TextIO | None = None, redraw: bool = True) -> Iterator[Ticker]:
     """A bar for one task while the ``with`` block runs; a silent :class:`Ticker` off a tty.
 
-    ``total`` None draws a bar without an end (elapsed time only). The bar is removed when
+    ``total`` None draws a busy bar with the elapsed time only. The bar is removed when
     the block ends, so the command's own summary line is what stays on the screen.
     ``redraw=False`` draws only on updates, with no drawing thread of its own (``bench``:
     nothing else may run while a figure is measured).
@@ -113,8 +104,10 @@ def progress(description: str, total: float | None, *, unit: str = "",
     if not shows_bars(stream):
         yield Ticker(None, None)
         return
-    columns: list[ProgressColumn | str] = [TextColumn("{task.description}"), BarColumn(),
-                                           TaskProgressColumn(), _Amount(), TimeElapsedColumn()]
+    columns: list[ProgressColumn | str] = [TextColumn("{task.description}"), BarColumn()]
+    if total is not None:
+        columns += [TaskProgressColumn(), _Amount()]
+    columns.append(TimeElapsedColumn())
     if total is not None:
         columns += ["eta", TimeRemainingColumn()]
     bar = Progress(*columns, console=Console(file=stream), transient=True,
@@ -126,20 +119,19 @@ def progress(description: str, total: float | None, *, unit: str = "",
         bar.update(task, completed=ticker.done)
 
 
-def tracked(items: Iterable[T], description: str, total: float | None, *,
-            done: Callable[[T], float] | None = None, unit: str = "") -> Iterator[T]:
+def tracked(items: Iterable[T], description: str, total: float | None,
+            done: Callable[[T], float], *, unit: str = "") -> Iterator[T]:
     """``items`` unchanged, with a bar while they are consumed (``done(item)``: how far).
 
-    Without ``done`` each item counts one. The bar goes when the items end or the loop
-    that consumes them stops (an error, Ctrl-C).
+    The bar goes when the items end or the loop that consumes them stops (an error, Ctrl-C).
     """
     with progress(description, total, unit=unit) as bar:
         for item in items:
             yield item
-            bar.update(done(item) if done is not None else bar.done + 1)
+            bar.update(done(item))
 
 
 def reading(recording: Any, verb: str) -> Iterator[Any]:
     """A recording's items with a bar of how much of the file has been read."""
     return tracked(recording, f"{verb} {recording.path.name}", recording.size_bytes,
-                   done=lambda _: recording.bytes_read, unit="kB")
+                   lambda _: recording.bytes_read, unit="kB")
