@@ -21,6 +21,7 @@ from typing import Any
 
 from app.calibration_file import write_calibration
 from app.commands.evaluate import paired_steps
+from app.console.progress import progress, reading
 from app.errors import CliError
 from drivers.recording import RecordingError, open_recording
 from tracking.background import BackgroundModel
@@ -84,7 +85,7 @@ def _read(path: Path, every: int) -> tuple[Rig, list[dict[str, ZoneFrame | None]
     spots: list[tuple[float, float]] = []
     by_spot: dict[tuple[float, float], Pairs] = {}
     try:
-        for k, step in enumerate(paired_steps(rec, rec.header.sensor_ids)):
+        for k, step in enumerate(paired_steps(reading(rec, "reading"), rec.header.sensor_ids)):
             t = step.truth
             if t is None or t.label is None or t.x_mm is None or t.y_mm is None:
                 empty.append(step.frames)
@@ -143,8 +144,9 @@ def _calibrate(args: argparse.Namespace) -> int:
     samples = samples_from_frames(rig, frames, spots, bg, orient.orientations)
     fit_baseline, fit_radius = not args.no_baseline, not args.no_radius
     try:
-        report = fit_calibration(rig, samples, fit_baseline=fit_baseline,
-                                 fit_radius=fit_radius, orientations=orient.orientations)
+        with progress(f"fitting {len(samples)} sensor frames", None):
+            report = fit_calibration(rig, samples, fit_baseline=fit_baseline,
+                                     fit_radius=fit_radius, orientations=orient.orientations)
     except ValueError as exc:
         raise CliError(f"{args.file}: {exc}") from None
     cal = report.calibration
@@ -154,7 +156,8 @@ def _calibrate(args: argparse.Namespace) -> int:
             return fit_calibration(rig, rest, fit_baseline=fit_baseline, fit_radius=fit_radius,
                                    orientations=orient.orientations,
                                    models=(report.best_model,)).calibration
-        loso = leave_one_spot_out(rig, samples, by_spot, fit, _estimator_run(rig, empty))
+        with progress(f"leaving each of {len(by_spot)} spots out", None):
+            loso = leave_one_spot_out(rig, samples, by_spot, fit, _estimator_run(rig, empty))
     loso_rms = math.sqrt(sum(v * v for v in loso.values()) / len(loso)) if loso else None
     lines = [f"{args.file}: {len(samples)} sensor frames at {len(set(spots))} known spots, "
              f"{report.n_zones} target zones",

@@ -63,8 +63,11 @@ class ChipSource:
     def __init__(self, sensor_id: str, make_driver: Callable[[], Any], *,
                  integration_time_ms: int | None = None, target_order: str | None = None,
                  monotonic: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], None] = time.sleep) -> None:
+                 sleep: Callable[[float], None] = time.sleep,
+                 upload_progress: Callable[[int, int], None] | None = None) -> None:
         self.sensor_id = sensor_id
+        self._upload_progress = upload_progress
+        """``(bytes_done, bytes_total)`` during each firmware upload (``record``'s bar)."""
         self.bytes_per_frame: int | None = None
         self._make_driver = make_driver
         self._integration_time_ms = integration_time_ms
@@ -83,7 +86,10 @@ class ChipSource:
             self._close_quietly()
             driver = self._make_driver()
             try:
-                driver.init()
+                if self._upload_progress is None:
+                    driver.init()
+                else:
+                    driver.init(progress=self._upload_progress)
             except FirmwareError as exc:  # the image itself is wrong: no retry fixes that
                 raise SourceFatal(str(exc)) from exc
             driver.set_resolution(resolution)
@@ -283,7 +289,9 @@ def open_gpiod_lpn(cfg: Any) -> Any:
 def chip_sources(settings: Settings, firmware: Any, *,
                  open_bus: Callable[[int], Any] = open_i2c_bus,
                  open_lpn: Callable[[Any], Any] = open_gpiod_lpn,
-                 pool: BusPool | None = None) -> dict[str, FrameSource]:
+                 pool: BusPool | None = None,
+                 upload_progress: Callable[[int, int], None] | None = None
+                 ) -> dict[str, FrameSource]:
     """Real sensors: one shared bus object per I2C bus, the driver on top.
 
     Sensors with an ``lpn_gpio`` are moved to their configured address at every
@@ -302,16 +310,19 @@ def chip_sources(settings: Settings, firmware: Any, *,
             return VL53L7CX(bus, cfg.address, bus_label=str(cfg.bus), firmware=firmware)
 
         sources[cfg.id] = ChipSource(cfg.id, make,
-                                     integration_time_ms=settings.integration_time_ms)
+                                     integration_time_ms=settings.integration_time_ms,
+                                     upload_progress=upload_progress)
     return sources
 
 
 SIM_STATIC_TARGET_MM = (470.0, 500.0)
-"""Where the sim's target stands when the ``walk`` scenario is unavailable."""
+"""Where the sim's target stands when the demo scenario is unavailable."""
+SIM_DEMO_SCENARIO = "demo"
+"""What ``serve --sim`` shows: a target walked around the frame, with an empty stretch."""
 
 
 def sim_scene(settings: Settings) -> tuple[Any, float | None]:
-    """The shared simulated scene: the looping ``walk`` demo, else a static target.
+    """The shared simulated scene: the looping demo scenario, else a static target.
 
     Returns the scene and the scenario's duration (None for a static scene).
     """
@@ -319,12 +330,12 @@ def sim_scene(settings: Settings) -> tuple[Any, float | None]:
     from drivers.sim.scene import Scene
 
     try:
-        scen = make_scenario("walk", resolution=settings.resolution,
-                            ranging_hz=settings.ranging_hz)
+        scen = make_scenario(SIM_DEMO_SCENARIO, resolution=settings.resolution,
+                             ranging_hz=settings.ranging_hz)
         return scen.scene, float(scen.duration_s)
     except (KeyError, ValueError, AttributeError) as exc:
-        log.warning("sim: no 'walk' scenario (%s); using a static target at %s", exc,
-                    SIM_STATIC_TARGET_MM)
+        log.warning("sim: no %r scenario (%s); using a static target at %s",
+                    SIM_DEMO_SCENARIO, exc, SIM_STATIC_TARGET_MM)
         return Scene.paper_rig(target_xy_mm=SIM_STATIC_TARGET_MM), None
 
 
