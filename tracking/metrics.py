@@ -18,13 +18,17 @@ from numpy.typing import NDArray
 
 @dataclass(frozen=True)
 class Estimate:
-    """One scored estimate: the truth label and position, and the estimate (None: no target)."""
+    """One scored estimate: the truth label and position, and the estimate (None: no target);
+    optionally its time, sigma and flags (``evaluate --write-estimates``)."""
 
     label: str
     truth_x_mm: float
     truth_y_mm: float
     x_mm: float | None
     y_mm: float | None
+    t_s: float | None = None
+    sigma_mm: float | None = None
+    flags: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -109,6 +113,15 @@ def euclidean_errors_mm(estimates: Iterable[Estimate]) -> NDArray[np.float64]:
     errs = [np.hypot(e.x_mm - e.truth_x_mm, e.y_mm - e.truth_y_mm)
             for e in estimates if e.x_mm is not None and e.y_mm is not None]
     return np.asarray(errs, dtype=np.float64)
+
+
+def sigma_coverage(estimates: Iterable[Estimate], k: float = 2.0) -> float | None:
+    """Share of the estimates with a position and a sigma whose Euclidean error is at most
+    ``k`` sigma (issue 13: at least 0.9 at ``k = 2``); None when none has a sigma."""
+    hits = [np.hypot(e.x_mm - e.truth_x_mm, e.y_mm - e.truth_y_mm) <= k * e.sigma_mm
+            for e in estimates if e.x_mm is not None and e.y_mm is not None
+            and e.sigma_mm is not None and np.isfinite(e.sigma_mm)]
+    return float(np.mean(hits)) if hits else None
 
 
 def _error_figures(errors: NDArray[np.float64]) -> tuple[float | None, float | None,

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 import sys
 import time
 from collections.abc import Iterable, Iterator
@@ -23,7 +24,7 @@ from app.console.progress import reading
 from app.errors import CliError
 from drivers.recording import RecordingError, Truth, open_recording
 from tracking.frames import ZoneFrame
-from tracking.metrics import Estimate, Summary, summarize
+from tracking.metrics import Estimate, Summary, sigma_coverage, summarize
 from tracking.pipeline import ESTIMATORS, Pipeline
 
 STALE_S = 0.5
@@ -83,6 +84,8 @@ class RunResult:
     false_positives: int = 0
     seconds_per_step: float = 0.0
     header: Any = None
+    rig: dict[str, Any] | None = None
+    """What ``best``'s rig learner found (``LearnedRig.to_dict``)."""
 
 
 def run_recording(path: Path, estimator: str, calibration_path: Path | None) -> RunResult:
@@ -111,9 +114,10 @@ def run_recording(path: Path, estimator: str, calibration_path: Path | None) -> 
                 out.empty_steps += 1
                 out.false_positives += int(result.valid)
                 continue
-            out.estimates.append(Estimate(truth.label, truth.x_mm, truth.y_mm,
-                                          result.x_mm if result.valid else None,
-                                          result.y_mm if result.valid else None))
+            out.estimates.append(Estimate(
+                truth.label, truth.x_mm, truth.y_mm, result.x_mm if result.valid else None,
+                result.y_mm if result.valid else None, step.t_s,
+                result.sigma_mm if result.valid else None, result.flags))
     except RecordingError as exc:
         raise CliError(str(exc)) from None
     except ValueError as exc:
@@ -121,6 +125,9 @@ def run_recording(path: Path, estimator: str, calibration_path: Path | None) -> 
     finally:
         rec.close()
     out.seconds_per_step = spent / max(out.steps, 1)
+    learned = pipeline.learned_rig if estimator == "best" else None
+    if learned is not None:
+        out.rig = learned.to_dict(pipeline.rig)
     return out
 
 
@@ -153,24 +160,39 @@ def read_estimates(path: Path, experiment: str | None) -> list[Estimate]:
         try:
             x = row["x_mm"].strip()
             y = row["y_mm"].strip()
+            t = (row.get("t") or "").strip()
+            sig = (row.get("sigma_mm") or "").strip()
+            flags = tuple(f for f in (row.get("flags") or "").strip().split(";") if f)
             out.append(Estimate(row["label"], float(row["truth_x_mm"]), float(row["truth_y_mm"]),
-                                float(x) if x else None, float(y) if y else None))
-        except (TypeError, ValueError):
-            raise CliError(f"{path} line {i}: truth_x_mm, truth_y_mm, x_mm and y_mm must be "
-                           "numbers (x_mm/y_mm empty for no estimate)") from None
+                                float(x) if x else None, float(y) if y else None,
+                                float(t) if t else None, float(sig) if sig else None, flags))
+        except (TypeError, ValueError, AttributeError):
+            raise CliError(f"{path} line {i}: truth_x_mm, truth_y_mm, x_mm, y_mm (and t, "
+                           "sigma_mm when present) must be numbers (x_mm/y_mm empty for no "
+                           "estimate)") from None
     return out
 
 
+ESTIMATE_COLUMNS = ("label", "truth_x_mm", "truth_y_mm", "x_mm", "y_mm", "t", "sigma_mm",
+                    "flags")
+"""contracts.md's estimates table as ``evaluate --write-estimates`` writes it: the five
+columns every reader needs, then the time, sigma and flags (``;``-separated)."""
+
+
 def write_estimates(path: Path, estimates: list[Estimate]) -> None:
-    """The estimates as a contracts.md table (empty x/y for "no target")."""
+    """The estimates as a contracts.md table (empty x/y/sigma for "no target")."""
     try:
         with path.open("w", newline="", encoding="utf-8") as fh:
             w = csv.writer(fh)
-            w.writerow(["label", "truth_x_mm", "truth_y_mm", "x_mm", "y_mm"])
+            w.writerow(ESTIMATE_COLUMNS)
             for e in estimates:
                 w.writerow([e.label, f"{e.truth_x_mm:g}", f"{e.truth_y_mm:g}",
                             "" if e.x_mm is None else f"{e.x_mm:.1f}",
-                            "" if e.y_mm is None else f"{e.y_mm:.1f}"])
+                            "" if e.y_mm is None else f"{e.y_mm:.1f}",
+                            "" if e.t_s is None else f"{e.t_s:.4f}",
+                            "" if e.sigma_mm is None or not math.isfinite(e.sigma_mm)
+                            else f"{e.sigma_mm:.2f}",
+                            ";".join(e.flags)])
     except OSError as exc:
         raise CliError(f"cannot write {path}: {exc.strerror or exc}") from None
 
@@ -275,6 +297,7 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.estimates is not None and args.file is not None:
         raise CliError("give either a recording FILE or --estimates CSV, not both")
     extra: dict[str, Any] = {}
+    rig: dict[str, Any] | None = None
     if args.estimates is not None:
         estimates = read_estimates(args.estimates, args.experiment)
         source = str(args.estimates)
@@ -291,6 +314,7 @@ def _evaluate(args: argparse.Namespace) -> int:
                                              if run.empty_steps else None),
                  "us_per_step": round(run.seconds_per_step * 1e6, 1),
                  "resolution": run.header.resolution}
+        rig = run.rig
         if args.write_estimates is not None:
             write_estimates(args.write_estimates, estimates)
     else:
@@ -299,6 +323,12 @@ def _evaluate(args: argparse.Namespace) -> int:
         raise CliError(f"{source}: no frames with a labelled target position to score; the "
                        "recording needs truth lines with x_mm and y_mm")
     summary = summarize(estimates)
+    coverage = sigma_coverage(estimates)
+    if coverage is not None:
+        extra["sigma_coverage_2"] = round(coverage, 4)
+    flagged = sum(1 for e in estimates if "multiple_targets" in e.flags)
+    if flagged:
+        extra["multiple_targets_fraction"] = round(flagged / len(estimates), 4)
     if args.plot is not None:
         plot_scatter(args.plot, estimates, f"{Path(source).name}: {estimator}")
     if args.json:
@@ -306,6 +336,8 @@ def _evaluate(args: argparse.Namespace) -> int:
         overall = dict(result["overall"])  # type: ignore[call-overload]
         overall.update(extra)
         payload = {"estimator": estimator, "source": source, **result, "overall": overall}
+        if rig is not None:
+            payload["rig"] = rig
         json.dump(payload, sys.stdout)
         print()
     else:
@@ -315,4 +347,9 @@ def _evaluate(args: argparse.Namespace) -> int:
             print(f"{extra['steps']} steps, {extra['steps_without_target']} without a target"
                   + ("" if fp is None else f" (reported a position in {fp:.1%})")
                   + f", {extra['us_per_step']:.0f} us per step")
+        if coverage is not None:
+            print(f"error within 2 sigma in {coverage:.1%} of the frames with a position")
+        if rig is not None:
+            for message in rig["messages"] or ["the rig looks as its header says"]:
+                print(f"rig: {message}")
     return 0
