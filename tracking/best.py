@@ -43,6 +43,7 @@ and builds one :class:`TrackResult` per frame pair.
 
 from __future__ import annotations
 
+import copy
 import itertools
 import math
 from collections.abc import Mapping
@@ -52,7 +53,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from tracking.adjustment import RigAdjustment, convention_factor
+from tracking.adjustment import RigAdjustment, SensorAdjustment, convention_factor
 from tracking.background import BackgroundModel
 from tracking.frames import VALID_STATUSES, TargetStatus, ZoneFrame
 from tracking.geometry import Rig, local_axial_rays, zone_pitch_deg
@@ -157,6 +158,10 @@ class _Selection(NamedTuple):
     groups: tuple[tuple[NDArray[np.intp], ...], ...]
     """Per sensor, its used zones split where a column without one lies between them:
     positions into ``idx``; more than one group is more than one object in view."""
+    several: bool
+    """Some sensor has more than one group."""
+    starts: NDArray[np.intp]
+    """Where each sensor in ``seen`` begins in ``idx`` (for per-sensor reductions)."""
 
 
 class RawEstimate(NamedTuple):
@@ -369,13 +374,7 @@ class BestEstimator:
         self._below_key = np.where(below, _K_SUSPECT | _K_BELOW_BIT, 0).astype(np.uint16)
         self._sigma_factor = _key_sigma_factors(cfg.merged_sigma_factor,
                                                 cfg.below_horizon_sigma_factor)
-        # Readings of the target zones become a level, upright sensor's: d * scale - excess
-        # (pitch and the material's range excess, tracking.adjustment); sigma * noise.
-        self._adjusted = not self.adjustment.is_identity
-        self._reading_scale = np.concatenate(
-            [a.reading_scale(z, rig.distance_model) for a in adjust]) if adjust else np.zeros(0)
-        self._reading_offset = np.repeat([a.excess_mm for a in adjust], z)
-        self._noise = np.repeat([a.noise_factor for a in adjust], z) * self._reading_scale
+        self._set_readings(adjust)
         # The hit point of a reading: origin + distance * ray (x and y only).
         origins, units, az_all, el_all = [], [], [], []
         for p, lay in zip(rig.sensors, layouts, strict=True):
@@ -468,6 +467,33 @@ class BestEstimator:
                         max(xs) + cfg.area_margin_mm, max(ys) + depth)
         # Hit points must lie between the sensors: the side boards stand just outside.
         self.points_area_mm = (min(xs), min(ys), max(xs), max(ys) + depth)
+
+    def _set_readings(self, adjust: list[SensorAdjustment]) -> None:
+        """Readings of the target zones become a level, upright sensor's: d * scale -
+        excess (pitch, convention and the material's range excess, tracking.adjustment);
+        sigma * noise."""
+        z = self._z
+        self._adjusted = not self.adjustment.is_identity
+        self._reading_scale = np.concatenate(
+            [a.reading_scale(z, self.rig.distance_model) for a in adjust]) if adjust \
+            else np.zeros(0)
+        self._reading_offset = np.repeat([a.excess_mm for a in adjust], z)
+        self._noise = np.repeat([a.noise_factor for a in adjust], z) * self._reading_scale
+
+    def with_readings(self, adjustment: RigAdjustment) -> BestEstimator:
+        """This estimator with other reading corrections (excess, pitch, convention mix,
+        noise) but the same layouts and poses: a shallow copy that shares every geometric
+        constant and cache, so the rig learner can try or apply them without a rebuild.
+        ValueError when the layouts differ (those need a new estimator)."""
+        for p in self.rig.sensors:
+            if adjustment.of(p.id).layout != self.adjustment.of(p.id).layout:
+                raise ValueError(f"sensor {p.id!r}: a different zone layout needs a new "
+                                 "estimator")
+        other = copy.copy(self)
+        other.adjustment = adjustment
+        other.last_fit = None
+        other._set_readings([adjustment.of(p.id) for p in self.rig.sensors])
+        return other
 
     # ------------------------------------------------------------------------------
     def _zone_set(self, zones: NDArray[np.intp], n: int) -> _Zones:
@@ -774,21 +800,21 @@ class BestEstimator:
             return RawEstimate(False, None, None, None, None, bool(missing), 0.0,
                                ("no_target", *base_flags), self._explain_cached(sel, None))
 
-        multiple = False
-        first = dist[idx]
-        if self._adjusted:
-            first = first * self._reading_scale[idx] - self._reading_offset[idx]
-        groups = self._split_by_depth(sel, first)
-        if any(len(g) > 1 for g in groups):
-            choice, multiple = self._choose_groups(sel, groups, first, hint_xy_mm)
-            sel = self._restricted(sel, groups, choice)
-            idx = sel.idx
-            if multiple:
-                base_flags = (*base_flags, "multiple_targets")
         reading = obs = dist[idx]
-        sigma_used = np.maximum(sigma[idx], cfg.min_sigma_mm) * sel.sigma_factor
         if self._adjusted:
             obs = obs * self._reading_scale[idx] - self._reading_offset[idx]
+        groups = self._split_by_depth(sel, obs)
+        if groups is not sel.groups or sel.several:
+            choice, multiple = self._choose_groups(sel, groups, obs, hint_xy_mm)
+            sel = self._restricted(sel, groups, choice)
+            idx = sel.idx
+            reading = obs = dist[idx]
+            if self._adjusted:
+                obs = obs * self._reading_scale[idx] - self._reading_offset[idx]
+            if multiple:
+                base_flags = (*base_flags, "multiple_targets")
+        sigma_used = np.maximum(sigma[idx], cfg.min_sigma_mm) * sel.sigma_factor
+        if self._adjusted:
             sigma_used = sigma_used * self._noise[idx]
         # Per sensor: the centroid of its used zones' surface points (origin + d * ray).
         sums = (obs @ sel.rays).tolist()
@@ -884,11 +910,18 @@ class BestEstimator:
                          [j for j, c in enumerate(counts) if c],
                          self._sigma_factor[key[idx]], self._ray_sums[idx], empty, free,
                          {sid: self._reasons(code, j) for j, sid in enumerate(self._ids)},
-                         self._groups(idx))
+                         *self._grouping(idx, counts))
         if len(self._selections) > 1024:  # the same few patterns recur frame after frame
             self._selections.clear()
         self._selections[packed] = sel
         return sel
+
+    def _grouping(self, idx: NDArray[np.intp], counts: list[int]
+                  ) -> tuple[tuple[tuple[NDArray[np.intp], ...], ...], bool, NDArray[np.intp]]:
+        """The ``groups``, ``several`` and ``starts`` fields of a :class:`_Selection`."""
+        groups = self._groups(idx)
+        starts = np.cumsum([0, *counts])[:-1][np.asarray(counts) > 0].astype(np.intp)
+        return groups, any(len(g) > 1 for g in groups), starts
 
     def _groups(self, idx: NDArray[np.intp]) -> tuple[tuple[NDArray[np.intp], ...], ...]:
         """:attr:`_Selection.groups` for the used zones ``idx`` (fused rows)."""
@@ -911,8 +944,18 @@ class BestEstimator:
         lie more than ``group_depth_mm`` apart in range: a person standing behind the
         target, seen in the next column."""
         limit = self.config.group_depth_mm
+        # Used zones are sorted by fused row, so each sensor's are one block of ``obs``:
+        # its spread in two reductions, and nothing more unless it exceeds the limit.
+        if not sel.seen:
+            return sel.groups
+        spread = np.maximum.reduceat(obs, sel.starts) - np.minimum.reduceat(obs, sel.starts)
+        if float(spread.max()) <= limit:
+            return sel.groups
         out = list(sel.groups)
-        for j, groups in enumerate(sel.groups):
+        changed = False
+        for j, groups in zip(sel.seen, (sel.groups[j] for j in sel.seen), strict=True):
+            if spread[sel.seen.index(j)] <= limit:
+                continue
             parts: list[NDArray[np.intp]] = []
             split = False
             for pos in groups:
@@ -933,7 +976,8 @@ class BestEstimator:
                     parts.append(pos[(cols > lo) & (cols <= hi)])
             if split:
                 out[j] = tuple(parts)
-        return tuple(out)
+                changed = True
+        return tuple(out) if changed else sel.groups
 
     def _restricted(self, sel: _Selection, groups: tuple[tuple[NDArray[np.intp], ...], ...],
                     choice: tuple[int, ...]) -> _Selection:
@@ -955,7 +999,7 @@ class BestEstimator:
                          [j for j, c in enumerate(counts) if c], sel.sigma_factor[keep],
                          sel.rays[keep], sel.empty, sel.free,
                          {sid: self._reasons(code, j) for j, sid in enumerate(self._ids)},
-                         self._groups(idx))
+                         *self._grouping(idx, counts))
         if len(self._restrictions) > 512:
             self._restrictions.clear()
         self._restrictions[key] = out

@@ -55,8 +55,12 @@ class Pipeline:
                                   initial=adjustment) if learn_rig else None
         self.tracker = Tracker(tracker_config)
         self._ready = False
+        self._pairs = 0
+        self.background_every = 4
+        """Frame pairs per online background update once the background is learned."""
         self._program = PaperProgram(self.rig)
         self.guard = OutputGuard(self._best.area_mm, plausibility)
+        self._sys_cache: tuple[int, NDArray[np.float64]] | None = None
         self.systematic_floor_mm = 3.0
         """Sigma of the errors no model here describes (zone shapes, per-zone biases)."""
         self.estimator = ""
@@ -76,6 +80,9 @@ class Pipeline:
         learner's parameters propagated, or the calibration's leave-one-spot-out error,
         plus a floor for what no model here describes (``systematic_floor_mm``). Unlike
         the noise, it does not average out over frames, so it is added after the tracker."""
+        key = -1 if self.learner is None else self.learner.frames_seen
+        if self._sys_cache is not None and self._sys_cache[0] == key:
+            return self._sys_cache[1]
         floor = self.systematic_floor_mm
         if self.calibration is not None and self.calibration.loso_error_mm is not None:
             floor = math.hypot(floor, self.calibration.loso_error_mm)
@@ -84,6 +91,7 @@ class Pipeline:
             rig = self.learner.position_covariance
             if rig is not None:
                 out = out + rig
+        self._sys_cache = (key, out)
         return out
 
     def _background_ready(self) -> bool:
@@ -121,9 +129,13 @@ class Pipeline:
         if self.estimator == "paper-program":
             return self._program.estimate(frames, t_s)
         if self.learn_online:
-            for frame in frames.values():
-                if frame is not None:
-                    self.background.observe(frame)
+            # Once the empty scene is known it changes slowly (a chair moved in is absorbed
+            # after minutes): every ``background_every``-th frame pair is enough then.
+            self._pairs += 1
+            if not self._ready or self._pairs % self.background_every == 0:
+                for frame in frames.values():
+                    if frame is not None:
+                        self.background.observe(frame)
             if not self._background_ready():
                 # Until the empty scene is known, a board or the floor seen by a sensor
                 # whose orientation is not yet known would pass as a target.
@@ -139,7 +151,12 @@ class Pipeline:
         if self.learner is not None and self.learner.observe(self._best, frames,
                                                              self.background, t_s):
             rig, adjustment = self.learner.learned.apply(self.rig)
-            self._best = BestEstimator(rig, self._best_config, adjustment)
+            same = rig.sensors == self._best.rig.sensors and all(
+                adjustment.of(p.id).layout == self._best.adjustment.of(p.id).layout
+                for p in rig.sensors)
+            # Only the readings' corrections changed: keep the geometry and its caches.
+            self._best = self._best.with_readings(adjustment) if same \
+                else BestEstimator(rig, self._best_config, adjustment)
         z = None if not raw.valid or raw.x_mm is None or raw.y_mm is None \
             else (raw.x_mm, raw.y_mm)
         out = self.tracker.step(t_s, z, raw.covariance_mm2, raw.sigma_mm)

@@ -77,10 +77,10 @@ _K = len(PER_SENSOR)
 class LearnerConfig:
     """Knobs of :class:`RigLearner` (defaults suit the paper's rig at 15 Hz)."""
 
-    min_interval_s: float = 0.15
+    min_interval_s: float = 0.3
     """A frame pair is used for learning at most this often (frames closer in time carry
     nearly the same information and cost time)."""
-    batch_frames: int = 8
+    batch_frames: int = 6
     """Frames per Gauss-Newton step of the continuous parameters."""
     forget: float = 0.9
     """Share of the accumulated information kept at each step (the rest returns to the
@@ -128,13 +128,16 @@ class LearnerConfig:
     the test is unsure: the target is then near the sensor's axis)."""
     mirror_interval_s: float = 0.4
     """The column test takes a frame at most this often (two single-sensor fits each)."""
-    bootstrap_frames: int = 4
+    bootstrap_frames: int = 3
     """Frames (at least ``bootstrap_interval_s`` apart) fitted on the grid of excesses
     that gives the first guess (:meth:`RigLearner._bootstrap`)."""
     bootstrap_interval_s: float = 0.3
-    bootstrap_excess_mm: tuple[float, float, float] = (-30.0, 110.0, 20.0)
-    """The grid of shared range excesses: first, last, step (mm)."""
+    bootstrap_excess_mm: tuple[float, float, float] = (-30.0, 110.0, 28.0)
+    """The coarse grid of shared range excesses: first, last, step (mm)."""
     mirror_max_frames: int = 30
+    mirror_max_samples: int = 60
+    """The column test stops after this many frames in all (each costs two single-sensor
+    fits): a sensor still undecided then keeps the header's columns."""
     """A sensor's column test gives up (keeping the header's columns) after this many
     informative frames without a clear answer."""
     silhouette_min_frames: int = 8
@@ -335,13 +338,17 @@ class RigLearner:
         self._caps = np.array([*(cfg.max_step[:_K] * s), cfg.max_step[_K]])
         self._lo = np.array([*(tuple(b[0] for b in cfg.bounds[:_K]) * s), cfg.bounds[_K][0]])
         self._hi = np.array([*(tuple(b[1] for b in cfg.bounds[:_K]) * s), cfg.bounds[_K][1]])
-        self._resolution = np.array([*((0.3, 0.03, 0.05) * s), 0.01])
-        """Changes smaller than these (mm, deg, deg, mix) do not rebuild the estimator."""
+        self._resolution = np.array([*((0.5, 0.25, 0.2) * s), 0.01])
+        self._quiet_steps = 0
+        self._applied_yaw = [0.0] * s
+        """Changes smaller than these (mm, deg, deg, mix) do not change the estimator (a
+        yaw change rebuilds it: about a millisecond; 0.25 deg moves a target 2-4 mm)."""
         self._rss = np.zeros(2)  # convention ends: mix 0 and mix 1, residual sums
         self._findings: dict[str, str] = {}
         self._position_cov: FloatArray | None = None
         self._theta_cov = np.linalg.inv(self._prior_info)
         self._rows_evidence: list[tuple[str, str] | None] = [None] * s
+        self._rows_open = [False] * s
         self._cols_ratio: list[float | None] = [None] * s
         self._learned = self._snapshot()
 
@@ -360,7 +367,10 @@ class RigLearner:
         """
         changed = self._check_rows(background)
         ev = estimator.last_fit
-        if ev is None or t_s - self._last_t < self.config.min_interval_s:
+        # Once the steps stop moving anything, look at frames less often (down to one in
+        # 8 * min_interval_s): the rig does not change, the learner's cost should fade.
+        interval = self.config.min_interval_s * 2.0 ** min(self._quiet_steps, 3)
+        if ev is None or t_s - self._last_t < interval:
             return changed
         z = self.rig.resolution
         seen = (ev.code == USED) | (ev.code == OUTLIER)
@@ -370,8 +380,9 @@ class RigLearner:
         self._last_t = t_s
         self._frames += 1
         changed |= self._silhouette(estimator, ev, frames)
-        if not all(self._cols_done) and self._off_axis(estimator, ev) \
-                and t_s - self._col_last_t >= self.config.mirror_interval_s:
+        if not all(self._cols_done) and len(self._col_samples) < self.config.mirror_max_samples \
+                and t_s - self._col_last_t >= self.config.mirror_interval_s \
+                and self._off_axis(estimator, ev):
             self._col_last_t = t_s
             changed |= self._singles(estimator, frames, background, True)
         if self.learn_continuous and not self._bootstrapped and not changed \
@@ -519,7 +530,6 @@ class RigLearner:
         changed = False
         if columns:
             self._col_samples.append(sample)
-            del self._col_samples[:-80]
             changed = self._decide_columns()
         return changed
 
@@ -532,47 +542,40 @@ class RigLearner:
         and the joint fit keeps one sensor and rejects the other; radial readings on an
         axial rig do the same at the edges of the field of view. So the frames are fitted
         on a grid of excesses (and both ends of the convention), and the grid point whose
-        fits explain the target zones best (sum of the biweight's loss: a rejected zone
+        fits explain the target zones best (mean biweight loss per zone: a rejected zone
         costs its cap) starts the fit, refined by a parabola through its neighbours.
+
+        A sensor whose columns were just found reversed, with no word from the floor on
+        its rows, is tried both ways (upside down, mirrored): the rows decide which zones
+        look below the horizon, where the floor joins the target's pulse.
         """
-        cfg = self.config
-        grid = np.arange(cfg.bootstrap_excess_mm[0], cfg.bootstrap_excess_mm[1] + 1e-9,
-                         cfg.bootstrap_excess_mm[2])
-        rig = estimator.rig
         base = estimator.adjustment
-        costs = np.zeros((2, grid.shape[0]))
-        cap = estimator.config.tukey_c
-        for mi, mix in enumerate((0.0, 1.0)):
-            for gi, excess in enumerate(grid.tolist()):
-                adjust = RigAdjustment({sid: replace(base.of(sid), excess_mm=float(excess),
-                                                     convention_mix=mix)
-                                        for sid in self._ids})
-                trial = BestEstimator(rig, estimator.config, adjust)
-                total = 0.0
-                for frames in self._boot_frames:
-                    raw = trial.estimate_raw(frames, background)
-                    ev = trial.last_fit
-                    if not raw.valid or ev is None:
-                        total += 40.0 * cap * cap / 6.0
-                        continue
-                    r = np.minimum(np.abs(ev.residual[:ev.n]), cap) / cap
-                    total += float(np.sum(1.0 - (1.0 - r * r) ** 3)) * cap * cap / 6.0
-                costs[mi, gi] = total
+        variants: list[tuple[int | None, RigAdjustment]] = [(None, base)]
+        for j in (j for j, open_ in enumerate(self._rows_open) if open_):
+            sid = self._ids[j]
+            lay = base.of(sid).layout
+            turned = replace(lay, rows_reversed=not lay.rows_reversed)
+            variants.append((j, RigAdjustment({**dict(base.sensors),
+                                               sid: replace(base.of(sid), layout=turned)})))
+        results = [self._grid(estimator, adjust, background) for _j, adjust in variants]
         self._boot_frames.clear()
         self._bootstrapped = True
-        flat = int(np.argmin(costs))
-        mi, gi = divmod(flat, grid.shape[0])
-        excess = float(grid[gi])
-        if 0 < gi < grid.shape[0] - 1:  # parabola through the minimum and its neighbours
-            c0, c1, c2 = costs[mi, gi - 1:gi + 2]
-            curv = c0 - 2.0 * c1 + c2
-            if curv > 0:
-                excess += 0.5 * (c0 - c2) / curv * float(grid[1] - grid[0])
-        other = costs[1 - mi].min()
-        self._boot_evidence = (float(other / max(costs[mi, gi], 1e-9)), int(mi))
+        self._rows_open = [False] * len(self._ids)
+        pick = 0
+        for k in range(1, len(results)):
+            if results[k][0] * 1.2 < results[pick][0]:
+                pick = k
+        cost, excess, mix, ratio = results[pick]
+        changed_rows = variants[pick][0]
+        if changed_rows is not None:
+            self._rows_reversed[changed_rows] = not self._rows_reversed[changed_rows]
+            self._rows_evidence[changed_rows] = (
+                "normal" if not self._rows_reversed[changed_rows] else "reversed",
+                f"its rows fit the target {results[0][0] / cost:.1f}x better this way")
+        self._boot_evidence = (ratio, int(mix))
         for j in range(len(self._ids)):
             self._theta[_K * j + _EXCESS] = excess
-        self._theta[-1] = float(mi)
+        self._theta[-1] = float(mix)
         self._info = self._prior_info.copy()
         self._hb[:] = 0.0
         self._gb[:] = 0.0
@@ -580,6 +583,65 @@ class RigLearner:
         self._rss[:] = 0.0
         self._learned = self._snapshot()
         return True
+
+    def _grid(self, estimator: BestEstimator, base: RigAdjustment,
+              background: BackgroundModel) -> tuple[float, float, float, float]:
+        """The bootstrap's search for one set of layouts: the best mean loss per zone, its
+        excess, its convention end and how much worse the other end's best is. A coarse
+        grid (``bootstrap_excess_mm``), then the two points halfway to the best one's
+        neighbours, then a parabola through the best and its two nearest."""
+        cfg = self.config
+        lo, hi, step = cfg.bootstrap_excess_mm
+        coarse = np.arange(lo, hi + 1e-9, step)
+        if any(base.of(sid).layout != estimator.adjustment.of(sid).layout for sid in self._ids):
+            estimator = BestEstimator(estimator.rig, estimator.config, base)
+        cap = estimator.config.tukey_c
+        results: list[tuple[float, float, float]] = []  # (cost, excess, mix)
+        for mix in (0.0, 1.0):
+            tried: dict[float, float] = {}
+
+            def cost(excess: float, mix: float = mix, tried: dict[float, float] = tried
+                     ) -> float:
+                adjust = RigAdjustment({sid: replace(base.of(sid), excess_mm=float(excess),
+                                                     convention_mix=mix)
+                                        for sid in self._ids})
+                trial = estimator.with_readings(adjust)
+                total, zones = 0.0, 0
+                for frames in self._boot_frames:
+                    raw = trial.estimate_raw(frames, background)
+                    ev = trial.last_fit
+                    if not raw.valid or ev is None:
+                        total += 20.0
+                        zones += 20
+                        continue
+                    r = np.minimum(np.abs(ev.residual[:ev.n]), cap) / cap
+                    total += float(np.sum(1.0 - (1.0 - r * r) ** 3))
+                    zones += ev.n
+                tried[excess] = total / max(zones, 1)
+                return tried[excess]
+
+            for e in coarse.tolist():
+                cost(e)
+            best = min(tried, key=tried.__getitem__)
+            for e in (best - step / 2.0, best + step / 2.0):
+                if lo <= e <= hi:
+                    cost(e)
+            xs = sorted(tried)
+            best = min(tried, key=tried.__getitem__)
+            k = xs.index(best)
+            excess = best
+            if 0 < k < len(xs) - 1:  # parabola through the best and its neighbours
+                (x0, x1, x2) = xs[k - 1:k + 2]
+                c0, c1, c2 = tried[x0], tried[x1], tried[x2]
+                denom = (x0 - x1) * (x0 - x2) * (x1 - x2)
+                a = (x2 * (c1 - c0) + x1 * (c0 - c2) + x0 * (c2 - c1)) / denom
+                b = (x2 * x2 * (c0 - c1) + x1 * x1 * (c2 - c0) + x0 * x0 * (c1 - c2)) / denom
+                if a > 0:
+                    excess = min(max(-b / (2 * a), x0), x2)
+            results.append((tried[best], excess, mix))
+        chosen = min(results, key=lambda r: r[0])
+        other = max(results, key=lambda r: r[0])
+        return chosen[0], chosen[1], chosen[2], other[0] / max(chosen[0], 1e-9)
 
     def _combo_costs(self) -> FloatArray | None:
         """Disagreement cost of each (sensor 0 mirrored?, sensor 1 mirrored?) over the
@@ -642,6 +704,8 @@ class RigLearner:
                 evidence = self._rows_evidence[j]
                 if evidence is None or evidence[0] != "normal":
                     self._rows_reversed[j] = not self._rows_reversed[j]
+                if evidence is None:
+                    self._rows_open[j] = True  # the bootstrap tries the rows both ways
                 self._reset_sensor(j)
                 self._col_samples.clear()
                 self._bootstrapped = False
@@ -662,23 +726,29 @@ class RigLearner:
         # One weighted Gram matrix of [J_position, J_parameters, r] gives everything.
         basis = np.column_stack([ev.jacobian.T, jt, ev.residual])
         gram = (basis * ev.weight[:, None]).T @ basis
-        a = gram[:2, :2] + np.eye(2) * 1e-9
+        (a00, a01), (_a10, a11) = gram[:2, :2].tolist()
+        a00 += 1e-9
+        a11 += 1e-9
+        det = a00 * a11 - a01 * a01
+        a_inv = np.array([[a11, -a01], [-a01, a00]]) / det  # 2 x 2 by hand
         b = gram[:2, 2:2 + p]
-        a_inv_b = np.linalg.solve(a, b)
+        a_inv_b = a_inv @ b
         # How the fitted position moves with the parameters: dp = -A^-1 B dtheta, so the
         # parameters' uncertainty puts this covariance on the position (honest sigma).
         self._position_cov = a_inv_b @ self._theta_cov @ a_inv_b.T
         fw = self.config.frame_weight
         self._hb += (gram[2:2 + p, 2:2 + p] - b.T @ a_inv_b) * fw
         self._gb += (gram[2:2 + p, -1] - a_inv_b.T @ gram[:2, -1]) * fw
-        self._convention_evidence(gram, s)
-        kept = ev.weight[:n] > 0.0
-        ts = ev.zones[:n] // self.rig.resolution
-        for j in range(s):
-            sel = kept & (ts == j)
-            if sel.any():
-                self._noise_samples[j].add(np.abs(ev.residual[:n][sel])
-                                           * self._noise[j])
+        if self._batch % 2 == 0:  # every other frame: the words need no more
+            self._convention_evidence(gram, s)
+        if self._batch % 2 == 1:  # the noise scale: every other frame is plenty
+            kept = ev.weight[:n] > 0.0
+            ts = ev.zones[:n] // self.rig.resolution
+            scaled = np.abs(ev.residual[:n])
+            for j in range(s):
+                sel = kept & (ts == j)
+                if sel.any():
+                    self._noise_samples[j].add(scaled[sel] * self._noise[j])
         self._batch += 1
         if self._batch < self.config.batch_frames:
             return False
@@ -759,9 +829,10 @@ class RigLearner:
                     self._noise[j] = scale
                     noise_changed = True
         self._decide_convention()
-        moved = np.abs(self._theta - before) > self._resolution
+        moved = bool((np.abs(self._theta - before) > self._resolution).any()) or noise_changed
+        self._quiet_steps = 0 if moved else self._quiet_steps + 1
         self._learned = self._snapshot()
-        return bool(moved.any()) or noise_changed
+        return moved
 
     def _decide_convention(self) -> None:
         rss0, rss1 = self._rss
@@ -786,6 +857,8 @@ class RigLearner:
     def _reset_sensor(self, j: int) -> None:
         """A discrete change of sensor ``j`` makes what was learned under the old one
         meaningless (the other sensor's values compensated for it too): start over."""
+        self._quiet_steps = 0
+        self._applied_yaw = [0.0] * len(self._ids)
         self._theta[:] = 0.0
         self._info = self._prior_info.copy()
         self._hb[:] = 0.0
@@ -804,9 +877,13 @@ class RigLearner:
         for j, sid in enumerate(self._ids):
             th = self._theta[_K * j:_K * j + _K]
             layout = ZoneLayout(self._rows_reversed[j], self._cols_reversed[j])
+            # The yaw in use moves only in steps of the yaw resolution: each change rebuilds
+            # the estimator's geometry.
+            if abs(float(th[_YAW]) - self._applied_yaw[j]) > self._resolution[_YAW]:
+                self._applied_yaw[j] = float(th[_YAW])
             sensors[sid] = LearnedSensor(
                 layout=layout, roll_deg=self._roll[j], excess_mm=float(th[_EXCESS]),
-                yaw_offset_deg=float(th[_YAW]), pitch_deg=float(th[_PITCH]),
+                yaw_offset_deg=self._applied_yaw[j], pitch_deg=float(th[_PITCH]),
                 noise_factor=self._noise[j],
                 sigma=tuple(float(v) for v in sd[_K * j:_K * j + _K]))  # type: ignore[arg-type]
         self._pitch_rad = np.radians(self._theta[_PITCH:-1:_K])
@@ -836,6 +913,11 @@ class RigLearner:
         """Posterior covariance of the continuous parameters (P x P), inflated by
         :attr:`LearnerConfig.uncertainty_inflation`."""
         return self._theta_cov
+
+    @property
+    def frames_seen(self) -> int:
+        """Frame pairs the learner has looked at (it changes when the covariance may)."""
+        return self._frames
 
     @property
     def position_covariance(self) -> FloatArray | None:
