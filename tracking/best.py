@@ -251,12 +251,16 @@ class BestConfig:
     or rolled sensors and with a known floor)."""
     per_axis: int | None = None
     """Sub-rays per zone axis of the sampled model (None: 6 at 4x4, 4 at 8x8)."""
+    min_zones: int = 2
+    """Zones the fit must keep for a position from both sensors ..."""
+    min_zones_single: int = 3
+    """... and from one sensor alone."""
     group_depth_mm: float = 250.0
     """Neighbouring columns of used zones whose ranges differ by more than this are two
     objects (the target is about its diameter deep)."""
     area_margin_mm: float = 25.0
     """A fitted axis may lie this far outside the sensors' x span (hit points may not)."""
-    depth_factor: float = 1.25
+    depth_factor: float = 1.1
     """The tracked area reaches ``depth_factor * baseline`` into the frame."""
     ambient_degraded_kcps: float = 8.0
     """Mean ``ambient_per_spad`` (kcps/SPAD) above which ``ambient_degraded`` is flagged."""
@@ -850,12 +854,16 @@ class BestEstimator:
         resid = np.full(self._n, np.nan)
         resid[idx] = fit.residual_norm * sigma_used
         x, y = fit.x, fit.y
+        kept_zones = idx.size - n_out
         if n_out:
             contributing = int(np.count_nonzero(np.bincount(sel.sens[~outlier],
                                                             minlength=n_sensors)))
         else:
             contributing = len(seen)
-        if not self._inside(x, y) or contributing == 0:
+        # A zone or two of one sensor is a board edge the background missed, a reflection:
+        # a position needs a target's worth of zones.
+        too_few = kept_zones < (cfg.min_zones if contributing > 1 else cfg.min_zones_single)
+        if not self._inside(x, y) or contributing == 0 or too_few:
             code = np.where(code == USED, np.uint8(OUT_OF_FRAME), code)
             return RawEstimate(False, None, None, None, None, bool(missing), 0.0,
                                ("no_target", *base_flags), self._explain(code, resid, seen))
