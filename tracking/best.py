@@ -255,6 +255,9 @@ class BestConfig:
     """Zones the fit must keep for a position from both sensors ..."""
     min_zones_single: int = 3
     """... and from one sensor alone."""
+    merge_radii: float = 2.5
+    """Groups of zones whose surface points lie within this many target radii are one
+    object (a person's legs: the walk's 150 mm radius allows 375 mm)."""
     group_depth_mm: float = 250.0
     """Neighbouring columns of used zones whose ranges differ by more than this are two
     objects (the target is about its diameter deep)."""
@@ -809,6 +812,8 @@ class BestEstimator:
             obs = obs * self._reading_scale[idx] - self._reading_offset[idx]
         groups = self._split_by_depth(sel, obs)
         if groups is not sel.groups or sel.several:
+            groups = self._merge_near(sel, groups, obs)
+        if any(len(g) > 1 for g in groups):
             choice, multiple = self._choose_groups(sel, groups, obs, hint_xy_mm)
             sel = self._restricted(sel, groups, choice)
             idx = sel.idx
@@ -986,6 +991,33 @@ class BestEstimator:
                 out[j] = tuple(parts)
                 changed = True
         return tuple(out) if changed else sel.groups
+
+    def _merge_near(self, sel: _Selection, groups: tuple[tuple[NDArray[np.intp], ...], ...],
+                    obs: FloatArray) -> tuple[tuple[NDArray[np.intp], ...], ...]:
+        """Groups of one sensor whose surface centroids lie within ``merge_radii`` target
+        radii of each other are one object: a person's two legs, a target whose middle
+        zone dropped out."""
+        limit = self.config.merge_radii * self.rig.target_radius_mm
+        out = list(groups)
+        for j, parts in enumerate(groups):
+            if len(parts) < 2:
+                continue
+            ox, oy = self._positions[j]
+            cents = []
+            for pos in parts:
+                sums = obs[pos] @ sel.rays[pos][:, 2 * j:2 * j + 2]
+                cents.append((ox + float(sums[0]) / pos.size, oy + float(sums[1]) / pos.size))
+            merged: list[list[int]] = [[0]]
+            for k in range(1, len(parts)):  # groups are in column order
+                last = merged[-1][-1]
+                if math.hypot(cents[k][0] - cents[last][0], cents[k][1] - cents[last][1]) \
+                        <= limit:
+                    merged[-1].append(k)
+                else:
+                    merged.append([k])
+            if len(merged) < len(parts):
+                out[j] = tuple(np.sort(np.concatenate([parts[k] for k in m])) for m in merged)
+        return tuple(out)
 
     def _restricted(self, sel: _Selection, groups: tuple[tuple[NDArray[np.intp], ...], ...],
                     choice: tuple[int, ...]) -> _Selection:

@@ -51,7 +51,9 @@ def test_evaluate_text_tables_and_estimates_round_trip(
     assert main(["evaluate", str(recording), "--write-estimates", str(table)]) == 0
     text = capsys.readouterr().out
     assert "Table 3." in text and "Table 4." in text and "P1 x" in text
-    assert table.read_text().splitlines()[0] == "label,truth_x_mm,truth_y_mm,x_mm,y_mm,t,sigma_mm,flags"
+    header, first, *_ = table.read_text().splitlines()
+    assert header == "label,truth_x_mm,truth_y_mm,x_mm,y_mm,t,sigma_mm,flags"
+    assert first.startswith("P1,330,330,")
     assert main(["evaluate", "--estimates", str(table), "--json"]) == 0
     again = json.loads(capsys.readouterr().out)
     assert again["positions"][0]["label"] == "P1"
