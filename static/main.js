@@ -118,6 +118,21 @@ function draw() {
   $("latency").textContent = `${Math.max(0, Math.round(ageMs))} ms`;
 }
 
+// What best's rig learner found about the rig, in words (/api/health "rig"), every 5 s.
+async function pollRig() {
+  try {
+    const res = await fetch("/api/health");
+    const rig = (await res.json()).rig;
+    const words = rig && rig.messages ? rig.messages : [];
+    $("rig").hidden = !words.length;
+    $("rig").textContent = words.length ? `rig (${rig.state}): ${words.join(" · ")}` : "";
+  } catch (err) {
+    // the connection badge already says when the server is gone
+  }
+}
+setInterval(pollRig, 5000);
+pollRig();
+
 function onFrame(msg) {
   latest = msg;
   arrivals.push([msg.seq, msg.server_time]);

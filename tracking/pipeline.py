@@ -136,11 +136,6 @@ class Pipeline:
                 for frame in frames.values():
                     if frame is not None:
                         self.background.observe(frame)
-            if not self._background_ready():
-                # Until the empty scene is known, a board or the floor seen by a sensor
-                # whose orientation is not yet known would pass as a target.
-                return TrackResult.no_target(t_s, best.NAME, {},
-                                             ("no_target", "learning_background"))
         hint = None
         state = self.tracker.state
         if state is not None and self.tracker.confirmed:
@@ -148,6 +143,14 @@ class Pipeline:
             px, py, vx, vy = state.x.tolist()
             hint = (px + vx * dt, py + vy * dt)
         raw = self._best.estimate_raw(frames, self.background, hint)
+        if raw.valid and "single_sensor" in raw.flags and self.learn_online \
+                and not self._background_ready():
+            # Until the empty scene is known, a board seen by one sensor whose zone grid
+            # runs otherwise than the header says (mirrored, upside down) would pass as a
+            # target: only both sensors together may report one then.
+            raw = raw._replace(valid=False, x_mm=None, y_mm=None, sigma_mm=None,
+                               covariance_mm2=None,
+                               flags=(*raw.flags, "learning_background", "no_target"))
         if self.learner is not None and self.learner.observe(self._best, frames,
                                                              self.background, t_s):
             rig, adjustment = self.learner.learned.apply(self.rig)

@@ -175,6 +175,10 @@ class LearnedRig:
     steps: int = 0
     findings: tuple[str, ...] = ()
     """Discrete findings in words (orientation, roll, distance convention)."""
+    state: str = "waiting"
+    """``waiting`` (no frame with the target seen by both sensors yet), ``learning``,
+    ``settled`` (the last steps changed nothing), ``checking`` (a calibration fixed the
+    continuous values; only the orientation checks run)."""
 
     def apply(self, rig: Rig) -> tuple[Rig, RigAdjustment]:
         """The rig with learned poses (yaw, roll) and the corrections beyond a pose."""
@@ -235,7 +239,7 @@ class LearnedRig:
                 "noise_factor": num(s.noise_factor),
                 "sigma": {k: num(v, 3) for k, v in zip(PER_SENSOR, s.sigma, strict=True)},
             }
-        return {"frames": self.frames, "steps": self.steps,
+        return {"state": self.state, "frames": self.frames, "steps": self.steps,
                 "convention_mix": num(self.convention_mix, 3),
                 "distance_model": self.distance_model(rig),
                 "sensors": sensors, "messages": self.messages(rig)}
@@ -701,10 +705,9 @@ class RigLearner:
                 # For a vertical target a sensor upside down (roll 180) and one whose
                 # image is mirrored look the same; unless the floor says the rows run as
                 # they should, take the common mistake: upside down.
-                evidence = self._rows_evidence[j]
-                if evidence is None or evidence[0] != "normal":
+                # (with word from the floor, the rows stay as the floor set them).
+                if self._rows_evidence[j] is None:
                     self._rows_reversed[j] = not self._rows_reversed[j]
-                if evidence is None:
                     self._rows_open[j] = True  # the bootstrap tries the rows both ways
                 self._reset_sensor(j)
                 self._col_samples.clear()
@@ -889,8 +892,14 @@ class RigLearner:
         self._pitch_rad = np.radians(self._theta[_PITCH:-1:_K])
         found = [self._orientation_finding(j) for j in range(len(self._ids))]
         findings = [f for f in found if f] + list(self._findings.values())
+        if not self.learn_continuous:
+            state = "checking"
+        elif self._frames == 0:
+            state = "waiting"
+        else:
+            state = "settled" if self._quiet_steps >= 2 else "learning"
         return LearnedRig(sensors, float(self._theta[-1]), float(sd[-1]), self._frames,
-                          self._steps, tuple(findings))
+                          self._steps, tuple(findings), state)
 
     def _orientation_finding(self, j: int) -> str | None:
         """The sentence about sensor ``j``'s zone grid, or None when it looks upright."""

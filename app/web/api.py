@@ -64,6 +64,10 @@ class HealthOut(BaseModel):
     ws_clients: int
     recording: dict[str, Any] | None = None
     uptime_s: float
+    rig: dict[str, Any] | None = Field(
+        default=None, description="what best's rig learner found (state, per-sensor "
+        "orientation, yaw offset, pitch, range excess and effective radius, distance "
+        "convention, and messages in words); null while another estimator runs")
 
 
 class GridOut(BaseModel):
@@ -174,6 +178,7 @@ async def get_health(request: Request, response: Response) -> Any:
         "sensors": {sid: serialize.sensor_health(h) for sid, h in health.items()},
         "viser_port": svc.viser_port, "ws_clients": svc.ws_clients,
         "recording": svc.controller.recording, "uptime_s": round(svc.uptime_s(), 1),
+        "rig": serialize.learned_rig(svc.acquisition.pipeline),
     }
 
 

@@ -52,6 +52,16 @@ def position(snap: Snapshot) -> dict[str, Any]:
     }
 
 
+def learned_rig(pipeline: Any) -> dict[str, Any] | None:
+    """``/api/health``'s ``rig``: what ``best``'s rig learner found about the rig, in
+    numbers and in words (tracking/rig_learning.py); None while another estimator runs."""
+    learned = getattr(pipeline, "learned_rig", None)
+    if learned is None or getattr(pipeline, "estimator", "best") != "best":
+        return None
+    out: dict[str, Any] = learned.to_dict(pipeline.rig)
+    return out
+
+
 def sensor_health(h: SensorHealth) -> dict[str, Any]:
     return {
         "state": h.state,
