@@ -345,6 +345,7 @@ class RigLearner:
         self._resolution = np.array([*((0.5, 0.25, 0.2) * s), 0.01])
         self._quiet_steps = 0
         self._applied_yaw = [0.0] * s
+        self._applied = np.zeros(self._p)
         """Changes smaller than these (mm, deg, deg, mix) do not change the estimator (a
         yaw change rebuilds it: about a millisecond; 0.25 deg moves a target 2-4 mm)."""
         self._rss = np.zeros(2)  # convention ends: mix 0 and mix 1, residual sums
@@ -580,6 +581,8 @@ class RigLearner:
         for j in range(len(self._ids)):
             self._theta[_K * j + _EXCESS] = excess
         self._theta[-1] = float(mix)
+        # The grid's answer is where the steps start, not a measurement: it can be off by
+        # most of a grid step, and the steps must be free to move it.
         self._info = self._prior_info.copy()
         self._hb[:] = 0.0
         self._gb[:] = 0.0
@@ -643,8 +646,10 @@ class RigLearner:
                 if a > 0:
                     excess = min(max(-b / (2 * a), x0), x2)
             results.append((tried[best], excess, mix))
-        chosen = min(results, key=lambda r: r[0])
-        other = max(results, key=lambda r: r[0])
+        # The other convention must fit clearly better: at 4x4 its row profile trades
+        # against the excess.
+        own, other_end = results
+        chosen, other = (other_end, own) if other_end[0] * 1.25 < own[0] else (own, other_end)
         return chosen[0], chosen[1], chosen[2], other[0] / max(chosen[0], 1e-9)
 
     def _combo_costs(self) -> FloatArray | None:
@@ -783,7 +788,7 @@ class RigLearner:
         tan_el = np.tan(estimator.zone_angles_rad[1][zr])
         s_pitch = np.cos(pitch) - tan_el * np.sin(pitch)
         q1 = estimator.zone_convention[zr] - 1.0
-        mix = 1.0 + self._theta[-1] * q1
+        mix = 1.0 + self._applied[-1] * q1
         jt[target, _K * ts + _EXCESS] = -inv_sig
         jt[target, _K * ts + _PITCH] = d * mix * (-np.sin(pitch) - tan_el * np.cos(pitch)) \
             * (_DEG * inv_sig)
@@ -799,7 +804,7 @@ class RigLearner:
         fit = [0, 1, *(2 + _K * j + _EXCESS for j in range(s))]
         mix_col = 2 + p - 1
         gxx = gram[np.ix_(fit, fit)] + np.eye(len(fit)) * 1e-9
-        now = self._theta[-1]
+        now = self._applied[-1]
         for end in (0, 1):
             dm = end - now
             # y = r + dm * c; RSS = y'y - y'X (X'X)^-1 X'y
@@ -811,12 +816,17 @@ class RigLearner:
         """One damped Gauss-Newton step from the batch and the information before it."""
         cfg = self.config
         h = self._info + self._hb
+        # The batch was linearised where the estimator stood (the applied values ``a``),
+        # the information before it is centred on the estimate: minimise
+        # (t - t_old)' I (t - t_old) / 2 + g' (t - a) + (t - a)' H (t - a) / 2.
+        a = self._applied
         try:
-            delta = -np.linalg.solve(h, self._gb)
+            target = np.linalg.solve(h, self._info @ self._theta + self._hb @ a - self._gb)
         except np.linalg.LinAlgError:
-            delta = np.zeros(self._p)
-        delta = np.clip(delta, -self._caps, self._caps)
-        before = self._theta.copy()
+            target = self._theta.copy()
+        delta = np.clip(target - self._theta, -self._caps, self._caps)
+        before = self._applied.copy()
+        estimate_before = self._theta.copy()
         self._theta = np.clip(self._theta + delta, self._lo, self._hi)
         self._info = self._prior_info + cfg.forget * (h - self._prior_info)
         self._hb[:] = 0.0
@@ -832,9 +842,13 @@ class RigLearner:
                     self._noise[j] = scale
                     noise_changed = True
         self._decide_convention()
-        moved = bool((np.abs(self._theta - before) > self._resolution).any()) or noise_changed
-        self._quiet_steps = 0 if moved else self._quiet_steps + 1
         self._learned = self._snapshot()
+        # Any change of the applied values goes to the estimator (the next batch is then
+        # linearised where the estimator really stands); only yaw changes cost a rebuild,
+        # and those come in steps of the yaw resolution.
+        moved = bool((self._applied != before).any()) or noise_changed
+        settling = bool((np.abs(self._theta - estimate_before) > self._resolution).any())
+        self._quiet_steps = 0 if settling else self._quiet_steps + 1
         return moved
 
     def _decide_convention(self) -> None:
@@ -863,6 +877,7 @@ class RigLearner:
         self._quiet_steps = 0
         self._applied_yaw = [0.0] * len(self._ids)
         self._theta[:] = 0.0
+        self._applied = np.zeros(self._p)
         self._info = self._prior_info.copy()
         self._hb[:] = 0.0
         self._gb[:] = 0.0
@@ -876,20 +891,25 @@ class RigLearner:
             cov = np.full((self._p, self._p), np.inf)
         self._theta_cov = cov * self.config.uncertainty_inflation**2
         sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
+        applied = self._theta.copy()  # what the estimator uses
         sensors = {}
-        for j, sid in enumerate(self._ids):
-            th = self._theta[_K * j:_K * j + _K]
-            layout = ZoneLayout(self._rows_reversed[j], self._cols_reversed[j])
+        for j in range(len(self._ids)):
             # The yaw in use moves only in steps of the yaw resolution: each change rebuilds
             # the estimator's geometry.
-            if abs(float(th[_YAW]) - self._applied_yaw[j]) > self._resolution[_YAW]:
-                self._applied_yaw[j] = float(th[_YAW])
+            k = _K * j + _YAW
+            if abs(float(applied[k]) - self._applied_yaw[j]) > self._resolution[_YAW]:
+                self._applied_yaw[j] = float(applied[k])
+            applied[k] = self._applied_yaw[j]
+        self._applied = applied
+        for j, sid in enumerate(self._ids):
+            th = applied[_K * j:_K * j + _K]
+            layout = ZoneLayout(self._rows_reversed[j], self._cols_reversed[j])
             sensors[sid] = LearnedSensor(
                 layout=layout, roll_deg=self._roll[j], excess_mm=float(th[_EXCESS]),
-                yaw_offset_deg=self._applied_yaw[j], pitch_deg=float(th[_PITCH]),
+                yaw_offset_deg=float(th[_YAW]), pitch_deg=float(th[_PITCH]),
                 noise_factor=self._noise[j],
                 sigma=tuple(float(v) for v in sd[_K * j:_K * j + _K]))  # type: ignore[arg-type]
-        self._pitch_rad = np.radians(self._theta[_PITCH:-1:_K])
+        self._pitch_rad = np.radians(applied[_PITCH:-1:_K])
         found = [self._orientation_finding(j) for j in range(len(self._ids))]
         findings = [f for f in found if f] + list(self._findings.values())
         if not self.learn_continuous:
@@ -898,7 +918,7 @@ class RigLearner:
             state = "waiting"
         else:
             state = "settled" if self._quiet_steps >= 2 else "learning"
-        return LearnedRig(sensors, float(self._theta[-1]), float(sd[-1]), self._frames,
+        return LearnedRig(sensors, float(applied[-1]), float(sd[-1]), self._frames,
                           self._steps, tuple(findings), state)
 
     def _orientation_finding(self, j: int) -> str | None:

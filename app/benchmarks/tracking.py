@@ -9,6 +9,7 @@ the service does until one is captured.
 from __future__ import annotations
 
 import itertools
+import time
 
 from app.benchmarks.framework import BenchOptions, Figures, benchmark, time_call
 from drivers.sim.scene import Scene
@@ -73,4 +74,57 @@ def estimators(options: BenchOptions) -> Figures:
             pipe.process(next(cycle3), next(clock) / 15.0)
 
         out[f"best_pipeline_online_{grid}"] = time_call(learn, repeats=repeats)
+    return out
+
+
+def _recording_steps(seed: int, resolution: int, seconds: float | None
+                     ) -> tuple[Rig, list[tuple[float, dict[str, ZoneFrame | None]]]]:
+    """A whole ``paper-dark`` recording of the seeded randomised rig, as frame pairs (the
+    simulator's cost is paid here, before any timing)."""
+    from app.commands.evaluate import paired_steps
+    from drivers.sim.scenarios import make_scenario
+
+    scen = make_scenario("paper-dark", seed=seed, resolution=resolution, rig="random",
+                         rig_seed=seed)
+    rig = scen.nominal_rig()
+    ids = tuple(p.id for p in rig.sensors)
+    steps = [(s.t_s, s.frames) for s in paired_steps(scen.items(seconds), ids)]
+    return rig, steps
+
+
+@benchmark("tracking_recordings")
+def recordings(options: BenchOptions) -> Figures:
+    """Whole deviated recordings: best (learning the rig) against paper per frame pair.
+
+    Issue 13 asks for ``best`` at most 10 times ``paper`` per frame pair over whole
+    recordings: the cached case of ``tracking`` hides what a recording of a randomised
+    rig costs (cold fits, new zone patterns, the rig learner's work). Each estimator runs
+    once over the same frames; the figure is the mean over every frame pair.
+    """
+    from tracking import paper
+
+    seeds = (1,) if options.quick else (1, 2, 3)
+    seconds = 20.0 if options.quick else None
+    out: Figures = {}
+    for resolution, grid in ((64, "8x8"), (16, "4x4")):
+        totals = {"paper": 0.0, "paper-program": 0.0, "best": 0.0}
+        pairs = 0
+        for seed in seeds:
+            rig, steps = _recording_steps(seed, resolution, seconds)
+            pairs += len(steps)
+            start = time.perf_counter()
+            for t_s, frames in steps:
+                paper.estimate(rig, frames, t_s)
+            totals["paper"] += time.perf_counter() - start
+            for name in ("paper-program", "best"):
+                pipe = Pipeline(rig, estimator=name)
+                start = time.perf_counter()
+                for t_s, frames in steps:
+                    pipe.process(frames, t_s)
+                totals[name] += time.perf_counter() - start
+        per = {k: v / max(pairs, 1) * 1e6 for k, v in totals.items()}
+        out[f"randomised_paper_dark_{grid}"] = {
+            "seeds": list(seeds), "frame_pairs": pairs,
+            **{f"{k.replace('-', '_')}_us_per_pair": round(v, 1) for k, v in per.items()},
+            "best_over_paper": round(per["best"] / per["paper"], 2)}
     return out
