@@ -377,7 +377,7 @@ class OrientationChoice:
 
 def choose_orientations(rig: Rig, frames: Sequence[ZoneFrame],
                         truth: Sequence[tuple[float, float] | None], background: Any = None,
-                        ratio: float = 3.0) -> OrientationChoice:
+                        ratio: float = 2.0) -> OrientationChoice:
     """Each sensor's zone-grid orientation from the known spots.
 
     For each sensor and each of :data:`tracking.layout.ORIENTATIONS` the zones are chosen

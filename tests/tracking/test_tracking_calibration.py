@@ -78,3 +78,57 @@ def test_calibration_needs_two_spots_per_sensor() -> None:
     samples = samples_from_frames(rig, frames, [(500.0, 500.0)] * 2)
     with pytest.raises(ValueError, match="at least 2"):
         fit_calibration(rig, samples)
+
+
+def test_orientation_search_finds_an_upside_down_sensor_at_known_spots() -> None:
+    from drivers.sim.scene import Scene, SensorError
+    from tracking.calibration import choose_orientations
+
+    errors = {"right": SensorError(roll_deg=180.0)}
+    empty = Scene.paper_rig(None, noise=False, sensor_errors=errors)
+    background = BackgroundModel()
+    background.capture([{s: empty.measure(s, 64, 0.0) for s in ("left", "right")}])
+    frames, truth = [], []
+    for xy in SPOTS:
+        scene = Scene.paper_rig(xy, noise=False, sensor_errors=errors)
+        for s in ("left", "right"):
+            frames.append(scene.measure(s, 64, 0.0))
+            truth.append(xy)
+    rig = Rig.paper(resolution=64)
+    choice = choose_orientations(rig, frames, truth, background)
+    assert choice.orientations == {"left": "upright", "right": "upside_down"}
+    assert choice.ratio["right"] > 5.0 and choice.ratio["left"] > 3.0
+    # Fitted with that layout the residuals are small; read upright they are not.
+    samples = samples_from_frames(rig, frames, truth, background, choice.orientations)
+    good = fit_calibration(rig, samples, orientations=choice.orientations,
+                           models=("axial",), fit_baseline=False, fit_radius=False)
+    assert good.rms_after_mm < 5.0
+    assert good.calibration.adjustment().of("right").layout.orientation == "upside_down"
+
+
+def test_implausible_fits_are_named() -> None:
+    from tracking.calibration import CalibrationReport, check_plausible
+
+    rig = Rig.paper(resolution=64)
+    cal = Calibration({"left": SensorCorrection(offset_mm=-5.0)}, baseline_mm=551.0,
+                      target_radius_mm=235.0)
+    report = CalibrationReport(cal, 30.0, 28.0, 100, {"axial": 28.0}, "axial", noise_mm=4.0)
+    problems = check_plausible(report, rig, loso_mm=45.0)
+    text = " | ".join(problems)
+    assert "baseline 551 mm" in text and "41%" in text
+    assert "radius 235 mm" in text
+    assert "7.0 times the readings' noise" in text
+    assert "45 mm off" in text
+    fine = CalibrationReport(Calibration({"left": SensorCorrection(offset_mm=-5.0)}, 941.0,
+                                         49.0), 8.0, 5.0, 100, {"axial": 5.0}, "axial",
+                             noise_mm=4.0)
+    assert check_plausible(fine, rig, loso_mm=6.0) == []
+
+
+def test_calibration_file_carries_orientation_and_loso_error() -> None:
+    cal = Calibration({"right": SensorCorrection(1.0, 1.0, 0.5, "upside_down")}, 941.0, 48.0,
+                      "axial", loso_error_mm=6.5)
+    back = Calibration.from_dict(cal.to_dict())
+    assert back == cal
+    with pytest.raises(ValueError, match="orientation"):
+        Calibration.from_dict({"sensors": {"left": {"orientation": "sideways"}}})

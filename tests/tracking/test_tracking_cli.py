@@ -104,3 +104,46 @@ def test_calibrate_writes_a_toml_that_evaluate_applies(
     broken.write_text("version = [\n")
     assert main(["evaluate", str(recording), "--calibration", str(broken)]) == 2
     assert "not valid TOML" in capsys.readouterr().err
+
+
+@pytest.fixture(scope="module")
+def spots_upside_down(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """spots-dark (5 s empty, five spots 8 s each) at 3 Hz, 4x4, on randomised rig 9: its
+    left sensor is mounted upside down, none of which the header says."""
+    out = tmp_path_factory.mktemp("spots") / "spots.jsonl"
+    assert main(["simulate", str(out), "--scenario", "spots-dark", "--hz", "3",
+                 "--rig", "random", "--rig-seed", "9", "--seed", "9"]) == 0
+    return out
+
+
+def test_calibrate_finds_the_orientation_and_scores_spots_left_out(
+        spots_upside_down: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    cal = tmp_path / "cal.toml"
+    capsys.readouterr()
+    assert main(["calibrate", str(spots_upside_down), "--out", str(cal), "--every", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "left: zone grid upside down" in out and "right: zone grid upright" in out
+    loso = next(line for line in out.splitlines() if line.startswith("leave one spot out"))
+    assert loso.count(" mm") == 6  # five spots and the RMS
+    text = cal.read_text()
+    assert 'orientation = "upside_down"' in text and "loso_error_mm" in text
+
+
+def test_calibrate_refuses_mislabelled_spots_and_writes_nothing(
+        spots_upside_down: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    # The labels are shifted by one spot (each truth line names the next spot's
+    # position): no rig explains the readings, and the file must not be written.
+    lines = [json.loads(line) for line in
+             spots_upside_down.read_text().splitlines()]
+    truths = [d for d in lines if d["type"] == "truth" and d.get("label")]
+    coords = [(d["x_mm"], d["y_mm"]) for d in truths]
+    for d, (x, y) in zip(truths, coords[1:] + coords[:1], strict=True):
+        d["x_mm"], d["y_mm"] = x, y
+    wrong = tmp_path / "wrong.jsonl"
+    wrong.write_text("\n".join(json.dumps(d) for d in lines) + "\n")
+    cal = tmp_path / "cal.toml"
+    capsys.readouterr()
+    assert main(["calibrate", str(wrong), "--out", str(cal), "--every", "2", "--no-loso"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "calibration refused, nothing written" in err[0]
+    assert not cal.exists()
