@@ -879,7 +879,10 @@ class BestEstimator:
         # finite: residuals come from the linearisation
         kept = fit.residual_norm[~outlier] if n_out else fit.residual_norm
         rms_norm = math.sqrt(float(kept @ kept) / kept.size) if kept.size else 10.0
+        if self._adjusted:  # against the chip's own sigma, not the learned noise
+            rms_norm *= float(np.mean(self._noise[idx] / self._reading_scale[idx]))
         quality = 1.0 / (1.0 + max(0.0, rms_norm - 1.0) ** 2 / 4.0)
+        quality *= 1.0 - n_out / idx.size  # zones the model could not explain
         if ambient:
             quality *= 1.0 / (1.0 + (max(ambient) / (2.0 * cfg.ambient_degraded_kcps)) ** 2)
         if single:

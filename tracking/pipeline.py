@@ -181,7 +181,8 @@ class Pipeline:
             return TrackResult.no_target(t_s, best.NAME, raw.zones,
                                          (*(f for f in raw.flags if f != "no_target"), why,
                                           "no_target"), raw.degraded)
-        cov = out.state.P[:2, :2] + self._systematic_cov()
+        systematic = self._systematic_cov()
+        cov = out.state.P[:2, :2] + systematic
         (c00, c01), (_c10, c11) = cov.tolist()
         # Largest eigenvalue of the symmetric 2x2 position covariance (closed form).
         top = 0.5 * (c00 + c11) + math.sqrt(0.25 * (c00 - c11) ** 2 + c01 * c01)
@@ -191,5 +192,8 @@ class Pipeline:
         return TrackResult(
             t_s=t_s, estimator=best.NAME, valid=True, x_mm=x0, y_mm=x1,
             sigma_mm=math.sqrt(max(top, 0.0)), covariance_mm2=cov, vx_mm_s=v0, vy_mm_s=v1,
-            degraded=raw.degraded, quality=raw.quality if raw.valid else raw.quality * 0.5,
+            degraded=raw.degraded,
+            # The fit's quality, less when the rig itself is uncertain (20 mm sigma halves it).
+            quality=(raw.quality if raw.valid else raw.quality * 0.5)
+            / (1.0 + float(systematic[0, 0] + systematic[1, 1]) / 800.0),
             flags=flags, zones=raw.zones, raw_x_mm=raw.x_mm, raw_y_mm=raw.y_mm)

@@ -225,3 +225,21 @@ def test_4x4_learns_too() -> None:
               physics=IDEAL.replace(target_excess_mm=40.0))
     assert out.learned.sensors["right"].layout.columns_reversed
     assert out.worst_mm < 15.0, out.settled_error_mm
+
+
+def test_quality_falls_when_the_model_does_not_fit() -> None:
+    # The same spot read radially by chips the header says are axial: before anything is
+    # learned the residuals exceed the chips' sigma, and quality says so.
+    def mean_quality(physics: Physics) -> float:
+        scene = Scene.paper_rig((700.0, 400.0), physics=physics, seed=5)
+        empty = Scene.paper_rig(None, physics=physics, seed=5)
+        pipe = Pipeline(Rig.paper(resolution=64), learn_rig=False)
+        pipe.capture_background([{s: empty.measure(s, 64, k / 15.0) for s in ("left", "right")}
+                                 for k in range(10)])
+        q = [pipe.process({s: scene.measure(s, 64, k / 15.0) for s in ("left", "right")},
+                          k / 15.0).quality for k in range(20)]
+        return float(np.mean(q[5:]))
+
+    good = mean_quality(IDEAL)
+    bad = mean_quality(IDEAL.replace(distance_model="radial"))
+    assert good > 0.6 and bad < 0.5 * good
