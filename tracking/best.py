@@ -254,7 +254,8 @@ class BestConfig:
     min_zones: int = 2
     """Zones the fit must keep for a position from both sensors ..."""
     min_zones_single: int = 3
-    """... and from one sensor alone."""
+    """... and from one sensor alone (at 8x8; at 4x4 a zone covers four times the angle:
+    2)."""
     merge_radii: float = 2.5
     """Groups of zones whose surface points lie within this many target radii are one
     object (a person's legs: the walk's 150 mm radius allows 375 mm)."""
@@ -456,6 +457,7 @@ class BestEstimator:
             & ((keys & _K_MISSING) == 0)
         self._free_of_key = np.where(keys & _K_NOTHING, self._free_nothing,
                                      self._free_background)
+        self._min_single = cfg.min_zones_single if z == 64 else min(cfg.min_zones_single, 2)
         self._reason_cache: dict[bytes, tuple[str, ...]] = {}
         self._zone_sets: dict[tuple[int, bytes], _Zones] = {}
         self._selections: dict[bytes, _Selection] = {}
@@ -867,7 +869,7 @@ class BestEstimator:
             contributing = len(seen)
         # A zone or two of one sensor is a board edge the background missed, a reflection:
         # a position needs a target's worth of zones.
-        too_few = kept_zones < (cfg.min_zones if contributing > 1 else cfg.min_zones_single)
+        too_few = kept_zones < (cfg.min_zones if contributing > 1 else self._min_single)
         if not self._inside(x, y) or contributing == 0 or too_few:
             code = np.where(code == USED, np.uint8(OUT_OF_FRAME), code)
             return RawEstimate(False, None, None, None, None, bool(missing), 0.0,

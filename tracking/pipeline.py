@@ -132,7 +132,7 @@ class Pipeline:
             # Once the empty scene is known it changes slowly (a chair moved in is absorbed
             # after minutes): every ``background_every``-th frame pair is enough then.
             self._pairs += 1
-            if not self._ready or self._pairs % self.background_every == 0:
+            if not self._background_ready() or self._pairs % self.background_every == 0:
                 for frame in frames.values():
                     if frame is not None:
                         self.background.observe(frame)

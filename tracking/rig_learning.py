@@ -77,10 +77,10 @@ _K = len(PER_SENSOR)
 class LearnerConfig:
     """Knobs of :class:`RigLearner` (defaults suit the paper's rig at 15 Hz)."""
 
-    min_interval_s: float = 0.3
+    min_interval_s: float = 0.5
     """A frame pair is used for learning at most this often (frames closer in time carry
     nearly the same information and cost time)."""
-    batch_frames: int = 6
+    batch_frames: int = 5
     """Frames per Gauss-Newton step of the continuous parameters."""
     forget: float = 0.9
     """Share of the accumulated information kept at each step (the rest returns to the
@@ -112,7 +112,9 @@ class LearnerConfig:
                                                (-12.0, 12.0), (-0.5, 1.5))
     """Limits of excess (mm), yaw (deg), pitch (deg) and the mix."""
     min_zones: int = 3
-    """Zones of each sensor the fit must keep for the frame to teach anything."""
+    """Zones of each sensor the fit must keep for the frame to teach anything (at 8x8;
+    a 4x4 sensor sees the target in a zone or two per row: ``min_zones_4x4``)."""
+    min_zones_4x4: int = 2
     ratio: float = 4.0
     """A discrete answer is taken when it fits this many times better than the others."""
     mirror_min_frames: int = 4
@@ -126,7 +128,7 @@ class LearnerConfig:
     """A sensor's columns are reversed only when that fits this many times better (a
     mirrored or upside-down sensor is the exception; keeping the header's is cheap when
     the test is unsure: the target is then near the sensor's axis)."""
-    mirror_interval_s: float = 0.4
+    mirror_interval_s: float = 0.6
     """The column test takes a frame at most this often (two single-sensor fits each)."""
     bootstrap_frames: int = 3
     """Frames (at least ``bootstrap_interval_s`` apart) fitted on the grid of excesses
@@ -339,6 +341,7 @@ class RigLearner:
         self._noise_samples = [_Ring(512) for _ in range(s)]
         self._origins = np.array([[p.x_mm, p.y_mm] for p in self.rig.sensors])
         self._pitch_rad = np.zeros(s)
+        self._min_zones = cfg.min_zones_4x4 if self.rig.resolution == 16 else cfg.min_zones
         self._caps = np.array([*(cfg.max_step[:_K] * s), cfg.max_step[_K]])
         self._lo = np.array([*(tuple(b[0] for b in cfg.bounds[:_K]) * s), cfg.bounds[_K][0]])
         self._hi = np.array([*(tuple(b[1] for b in cfg.bounds[:_K]) * s), cfg.bounds[_K][1]])
@@ -380,7 +383,7 @@ class RigLearner:
         z = self.rig.resolution
         seen = (ev.code == USED) | (ev.code == OUTLIER)
         if len(self._ids) < 2 or min(int(np.count_nonzero(seen[j * z:(j + 1) * z]))
-                                     for j in range(len(self._ids))) < self.config.min_zones:
+                                     for j in range(len(self._ids))) < self._min_zones:
             return changed
         self._last_t = t_s
         self._frames += 1
@@ -397,7 +400,7 @@ class RigLearner:
             if len(self._boot_frames) >= self.config.bootstrap_frames:
                 return self._bootstrap(estimator, background) or changed
         if self.learn_continuous and self._bootstrapped and not changed \
-                and min(self._zone_counts(estimator, ev)) >= self.config.min_zones:
+                and min(self._zone_counts(estimator, ev)) >= self._min_zones:
             changed |= self._bundle(estimator, ev)
         if changed:
             self._learned = self._snapshot()
