@@ -318,9 +318,24 @@ def _solve(theta0: FloatArray, args: tuple[Any, ...]) -> FloatArray:
 
     from scipy.optimize import least_squares
 
+    # Bounds a little wider than check_plausible's limits: the robust loss makes the
+    # priors' pull linear far out, and a shared offset with the radius is a valley the fit
+    # could otherwise slide down (a 388 mm radius with -350 mm offsets fits as well as
+    # 50 mm with 0); a fit that ends at a bound is then refused, not written.
+    _samples, ids, base, fit_baseline, fit_radius, *_rest = args
+    lo = np.full(theta0.shape, -np.inf)
+    hi = np.full(theta0.shape, np.inf)
+    for i in range(len(ids)):
+        lo[i * 3:i * 3 + 3] = (-250.0, math.log(0.8), -20.0)
+        hi[i * 3:i * 3 + 3] = (250.0, math.log(1.25), 20.0)
+    k = len(ids) * _PARAMS_PER_SENSOR
+    if fit_baseline:
+        lo[k], hi[k] = 0.9 * base.baseline_mm, 1.1 * base.baseline_mm
+    if fit_radius:
+        lo[-1], hi[-1] = 0.4 * base.target_radius_mm, 2.5 * base.target_radius_mm
     # A robust loss: a few zones that caught the floor or a board must not pull the fit.
-    sol = least_squares(fun, theta0, loss="soft_l1", f_scale=10.0, diff_step=1e-4,
-                        x_scale="jac", max_nfev=200)
+    sol = least_squares(fun, np.clip(theta0, lo, hi), bounds=(lo, hi), loss="soft_l1",
+                        f_scale=10.0, diff_step=1e-4, x_scale="jac", max_nfev=200)
     return np.asarray(sol.x)
 
 
