@@ -77,10 +77,10 @@ _K = len(PER_SENSOR)
 class LearnerConfig:
     """Knobs of :class:`RigLearner` (defaults suit the paper's rig at 15 Hz)."""
 
-    min_interval_s: float = 0.5
+    min_interval_s: float = 0.3
     """A frame pair is used for learning at most this often (frames closer in time carry
     nearly the same information and cost time)."""
-    batch_frames: int = 5
+    batch_frames: int = 6
     """Frames per Gauss-Newton step of the continuous parameters."""
     forget: float = 0.9
     """Share of the accumulated information kept at each step (the rest returns to the
@@ -128,7 +128,7 @@ class LearnerConfig:
     """A sensor's columns are reversed only when that fits this many times better (a
     mirrored or upside-down sensor is the exception; keeping the header's is cheap when
     the test is unsure: the target is then near the sensor's axis)."""
-    mirror_interval_s: float = 0.6
+    mirror_interval_s: float = 0.4
     """The column test takes a frame at most this often (two single-sensor fits each)."""
     bootstrap_frames: int = 3
     """Frames (at least ``bootstrap_interval_s`` apart) fitted on the grid of excesses
