@@ -27,6 +27,8 @@ from pydantic import (
 )
 from pydantic_settings import BaseSettings, EnvSettingsSource, SettingsConfigDict
 
+from app.history.config import HistoryConfig
+from app.zones.config import ZoneConfig, zones_problem
 from drivers.registers import FREQ_LIMITS_HZ
 from tracking.geometry import Rig, SensorPose
 
@@ -131,6 +133,9 @@ class Settings(BaseSettings):
                                   "default ~/.local/share/tof-tracker")
     log_level: Literal["debug", "info", "warning", "error"] = "info"
     log_format: Literal["text", "json"] = "text"
+    zones: list[ZoneConfig] = Field(default_factory=list, description="[[zones]]: polygons "
+                                    "on the floor plan (PUT /api/zones changes them live)")
+    history: HistoryConfig = Field(default_factory=HistoryConfig)
 
     @field_validator("resolution", mode="before")
     @classmethod
@@ -194,6 +199,13 @@ class Settings(BaseSettings):
                 f"integration_time_ms = {self.integration_time_ms}: longer than one frame at "
                 f"{self.ranging_hz} Hz ({1000 / self.ranging_hz:.0f} ms)"
             )
+        return self
+
+    @model_validator(mode="after")
+    def _zones_fit_the_rig(self) -> Settings:
+        problem = zones_problem(self.zones, self.rig())
+        if problem is not None:
+            raise ValueError(problem[1])
         return self
 
     def rig(self) -> Rig:

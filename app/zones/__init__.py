@@ -1,0 +1,1 @@
+"""Zones in the service: their configuration, the runtime fed by positions, persistence."""
