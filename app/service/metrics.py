@@ -52,6 +52,9 @@ class Metrics:
                                   "slow client's slot before they were sent", registry=r)
         self.ws_rejected = Counter("tof_tracker_ws_rejected", "WebSocket connections refused",
                                    ["reason"], registry=r)
+        self.history_dropped = Counter("tof_tracker_history_dropped_rows", "history rows "
+                                       "lost (queue full, or a failed write such as a full "
+                                       "disk)", registry=r)
 
     def render(self) -> bytes:
         return generate_latest(self.registry)

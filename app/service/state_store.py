@@ -58,9 +58,36 @@ class StateStore:
             raise ValueError(f"recording name {name!r} leaves the recordings directory")
         return path
 
-    def _write(self, path: Path, data: dict[str, Any]) -> Path:
+    def document_path(self, name: str) -> Path:
+        return self.root / name
+
+    def write_document(self, name: str, data: dict[str, Any]) -> Path:
+        """Write ``<root>/<name>`` atomically and durably (fsync before the rename); raises
+        OSError (disk full, read-only) with the file left as it was."""
+        return self._write(self.document_path(name), data, durable=True)
+
+    def read_document(self, name: str) -> dict[str, Any] | None:
+        """``<root>/<name>`` as a JSON object; None when absent; ValueError/OSError when
+        unreadable (the caller decides what that means)."""
+        path = self.document_path(name)
+        if not path.is_file():
+            return None
+        data = json.loads(path.read_text(encoding="utf-8"))
+        if not isinstance(data, dict):
+            raise ValueError(f"{path}: not a JSON object")
+        return data
+
+    def _write(self, path: Path, data: dict[str, Any], durable: bool = False) -> Path:
         path.parent.mkdir(parents=True, exist_ok=True)
         tmp = path.with_suffix(path.suffix + ".tmp")
-        tmp.write_bytes(orjson.dumps(data, option=orjson.OPT_SERIALIZE_NUMPY))
-        os.replace(tmp, path)
+        try:
+            with tmp.open("wb") as handle:
+                handle.write(orjson.dumps(data, option=orjson.OPT_SERIALIZE_NUMPY))
+                if durable:
+                    handle.flush()
+                    os.fsync(handle.fileno())
+            os.replace(tmp, path)
+        except OSError:
+            tmp.unlink(missing_ok=True)
+            raise
         return path
