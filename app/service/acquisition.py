@@ -36,6 +36,7 @@ from app.service.sources import FrameSource, ReplayFinished, SourceFatal
 from tracking.frames import ZoneFrame
 from tracking.geometry import Rig
 from tracking.result import TrackResult
+from tracking.zones import ZoneState
 
 log = logging.getLogger(__name__)
 
@@ -210,6 +211,8 @@ class Acquisition:
         self._trail: collections.deque[tuple[float, float]] = collections.deque(
             maxlen=TRAIL_LENGTH)
         self.frame_listeners: list[Callable[[ZoneFrame], None]] = []
+        self.zone_step: Callable[[TrackResult, float, bool], tuple[ZoneState, ...]] | None = None
+        """Evaluates the zones on each published result (result, Unix time, paused)."""
         self._tasks: list[asyncio.Task[None]] = []
         self._stopping = False
 
@@ -609,11 +612,18 @@ class Acquisition:
         if fresh and result.valid and result.x_mm is not None and result.y_mm is not None:
             self._trail.append((float(result.x_mm), float(result.y_mm)))
         self._seq += 1
-        snapshot = Snapshot(seq=self._seq, t_s=now, wall_time=time.time(), mode=self.mode,
+        wall_time = time.time()
+        zones: tuple[ZoneState, ...] = ()
+        if self.zone_step is not None:
+            try:
+                zones = self.zone_step(result, wall_time, self.paused)
+            except Exception:  # a zone bug must not stop publication
+                log.exception("zone evaluation failed")
+        snapshot = Snapshot(seq=self._seq, t_s=now, wall_time=wall_time, mode=self.mode,
                             rig=getattr(self.pipeline, "rig", self.rig), frames=frames,
                             health=self.health(), result=result,
                             trail_mm=tuple(self._trail), paused=self.paused,
-                            meta={"estimator": self.settings.estimator})
+                            meta={"estimator": self.settings.estimator}, zones=zones)
         self.metrics.snapshots.inc()
         self.hub.publish(snapshot)
 

@@ -11,6 +11,7 @@ from typing import Literal
 from tracking.frames import ZoneFrame
 from tracking.geometry import Rig
 from tracking.result import TrackResult
+from tracking.zones import ZoneState
 
 Mode = Literal["real", "sim", "replay"]
 SensorState = Literal["starting", "ok", "retrying", "failed", "paused"]
@@ -51,3 +52,5 @@ class Snapshot:
     trail_mm: tuple[tuple[float, float], ...] = ()
     paused: bool = False
     meta: dict[str, str] = field(default_factory=dict)
+    zones: tuple[ZoneState, ...] = ()
+    """Every zone's state after this moment's position (``app.zones.runtime``)."""

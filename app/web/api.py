@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Literal
 
 from fastapi import APIRouter, Depends, Request, Response
@@ -54,6 +55,19 @@ class SensorHealthOut(BaseModel):
     bytes_per_frame: int | None
 
 
+class HistoryHealthOut(BaseModel):
+    state: Literal["starting", "ok", "stopped", "closed"] = Field(
+        description="stopped: a write failed (full disk ...): see detail; tracking goes on")
+    detail: str
+    path: str
+    queued: int
+    written_positions: int
+    written_events: int
+    dropped: int = Field(description="rows lost: queue full or a failed write")
+    db_bytes: int | None
+    renamed_aside: str | None = Field(description="where an unreadable database was moved")
+
+
 class HealthOut(BaseModel):
     status: Literal["ok", "degraded", "down"]
     mode: Literal["real", "sim", "replay"]
@@ -64,6 +78,7 @@ class HealthOut(BaseModel):
     ws_clients: int
     recording: dict[str, Any] | None = None
     uptime_s: float
+    history: HistoryHealthOut | None = Field(None, description="null: history is off")
 
 
 class GridOut(BaseModel):
@@ -174,6 +189,8 @@ async def get_health(request: Request, response: Response) -> Any:
         "sensors": {sid: serialize.sensor_health(h) for sid, h in health.items()},
         "viser_port": svc.viser_port, "ws_clients": svc.ws_clients,
         "recording": svc.controller.recording, "uptime_s": round(svc.uptime_s(), 1),
+        "history": None if svc.history is None else dataclasses.asdict(
+            svc.history.store.status()),
     }
 
 

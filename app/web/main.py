@@ -35,6 +35,9 @@ from app.service.sources import FrameSource
 from app.service.state_store import StateStore
 from app.web import serialize
 from app.web.ws import ADMISSION_BURST, ADMISSION_RATE_HZ, RateLimit
+from app.zones.config import ZoneConfig
+from app.zones.runtime import ZoneUpdate
+from app.zones.service import ZoneService
 from tracking.geometry import Rig
 
 log = logging.getLogger(__name__)
@@ -75,6 +78,14 @@ class Service:
                                        metrics=self.metrics, pipeline_factory=factory,
                                        background=background, backoff=backoff)
         self.controller = Controller(self.acquisition, self.store)
+        self.zones = ZoneService(settings.zones, rig, self.store)
+        self.zones.runtime.listeners.append(self._broadcast_zone_changes)
+        self.zones.on_replaced.append(self._broadcast_zone_list)
+        self.acquisition.zone_step = self.zones.runtime.evaluate
+        self.history = _make_history(settings, self.metrics)
+        if self.history is not None:
+            self.zones.runtime.listeners.append(self.history.recorder)
+            self.zones.on_replaced.append(self.history.recorder.zones_changed)
         self.scene3d: Any = None
         self.ws_clients = 0
         self.ws_admission = RateLimit(ADMISSION_RATE_HZ, ADMISSION_BURST)
@@ -104,8 +115,20 @@ class Service:
             {sid: r.source.bytes_per_frame for sid, r in acq.runners.items()},
             self.settings.ranging_hz, self.settings.estimator)
 
+    def _broadcast_zone_changes(self, update: ZoneUpdate) -> None:
+        runtime = self.zones.runtime
+        for text in serialize.zone_messages(update, runtime.config):
+            self.hub.broadcast(text)
+
+    def _broadcast_zone_list(self, zones: list[ZoneConfig]) -> None:
+        self.hub.broadcast(serialize.dumps({"type": "zones", "zones": [
+            z.model_dump(mode="json") for z in zones]}).decode())
+
     async def start(self) -> None:
         self.controller.loop = asyncio.get_running_loop()
+        if self.history is not None:
+            self.history.start()
+            self.history.recorder.zones_changed(self.zones.runtime.configs)
         if self.mode == "sim":
             log.warning("SIMULATED rig: positions come from the simulator (emulated chips), "
                         "not from real sensors")
@@ -133,10 +156,24 @@ class Service:
     async def stop(self) -> None:
         await self.controller.close()
         await self.acquisition.stop()
+        self.zones.runtime.stop(time.time())  # occupied zones clear, and history hears it
+        if self.history is not None:
+            await self.history.stop()
         if self.scene3d is not None:
             with contextlib.suppress(Exception):
                 await asyncio.to_thread(self.scene3d.stop)
             self.scene3d = None
+
+
+def _make_history(settings: Settings, metrics: Metrics) -> Any:
+    """The history database's service part, or None when ``[history] enabled = false``."""
+    if not settings.history.enabled:
+        return None
+    from app.history.service import HistoryService
+
+    history = HistoryService(settings.history, settings.state_dir())
+    history.store.on_drop = metrics.history_dropped.inc
+    return history
 
 
 def _load_background(store: StateStore, resolution: int) -> Any:
@@ -233,8 +270,8 @@ def _install_error_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(RequestValidationError)
     async def invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
-        fields = {".".join(str(p) for p in e["loc"] if p != "body") or "body": e["msg"]
-                  for e in exc.errors()}
+        fields = {".".join(str(p) for p in e["loc"] if p != "body") or "body":
+                  e["msg"].removeprefix("Value error, ") for e in exc.errors()}
         detail = "; ".join(f"{k}: {v}" for k, v in fields.items())
         return JSONResponse({"error": "invalid", "detail": detail, "fields": fields},
                             status_code=422)
@@ -272,9 +309,13 @@ def create_app(settings: Settings, mode: Mode = "sim", *,
     app.state.service = service
     _install_error_handlers(app)
     from app.web.api import router as api_router
+    from app.web.history_api import router as history_router
     from app.web.ws import router as ws_router
+    from app.web.zones_api import router as zones_router
 
     app.include_router(api_router)
+    app.include_router(zones_router)
+    app.include_router(history_router)
     app.include_router(ws_router)
     root = static_dir()
 

@@ -18,6 +18,7 @@ from drivers.sim.scene import BOARD_LENGTH_MM, BRACKET_DEPTH_MM
 from tracking.frames import ZoneFrame
 from tracking.geometry import Rig, grid_size, zone_angles_deg
 from tracking.result import ZONE_REASONS, TrackResult
+from tracking.zones import ZoneState
 
 
 def dumps(data: Any) -> bytes:
@@ -117,11 +118,62 @@ def health_summary(snap: Snapshot) -> dict[str, Any]:
             for sid, h in snap.health.items()}
 
 
+def zone_full(state: ZoneState, config: Any) -> dict[str, Any]:
+    """A zone with its live state (``GET /api/zones``); ``config`` is its ZoneConfig."""
+    return {
+        "id": state.zone_id, "name": config.label, "kind": state.kind,
+        "points_mm": [[x, y] for x, y in config.points_mm], "margin_mm": config.margin_mm,
+        "hold_s": config.hold_s, "occupied": state.occupied, "state": state.state,
+        "tracks": list(state.tracks), "held": list(state.held), "waiting": list(state.waiting),
+        "suppressed": list(state.suppressed),
+        "since": _num(state.since_t_s, 3) if state.since_t_s is not None else None,
+        "reason": state.reason,
+    }
+
+
+def zone_messages(update: Any, config_of: Any) -> list[str]:
+    """Encoded ``zone`` messages for one zone update: one per zone whose state changed.
+
+    contracts.md's keys (``id``, ``occupied``, ``t``, ``reason``) plus the state, the zone's
+    name and kind, its tracks and the event (``entered`` ... ``cleared``, or null when only
+    the state changed, e.g. a track lost inside and held).
+    """
+    last_event: dict[str, Any] = {}
+    for event in update.events:
+        last_event[event.zone_id] = event
+    out = []
+    for state in update.changed:
+        config = config_of(state.zone_id)
+        event = last_event.get(state.zone_id)
+        out.append(dumps({
+            "type": "zone", "id": state.zone_id, "occupied": state.occupied,
+            "t": round(update.t_s, 3), "reason": state.reason, "state": state.state,
+            "name": config.label if config is not None else state.zone_id,
+            "kind": state.kind, "tracks": list(state.tracks), "held": list(state.held),
+            "event": None if event is None else event.kind,
+            "track": None if event is None else event.track,
+            "cause": None if event is None else event.cause}).decode())
+    for zone_id in update.removed:
+        event = last_event.get(zone_id)
+        out.append(dumps({"type": "zone", "id": zone_id, "occupied": False,
+                          "t": round(update.t_s, 3), "reason": "the zone was removed",
+                          "state": "empty", "removed": True,
+                          "event": None if event is None else event.kind}).decode())
+    return out
+
+
+def zone_brief(state: ZoneState) -> dict[str, Any]:
+    """A zone's state as ``frame`` messages carry it (``/api/zones`` has the rest)."""
+    return {"id": state.zone_id, "state": state.state, "occupied": state.occupied,
+            "tracks": list(state.tracks), "held": list(state.held)}
+
+
 def frame_message(snap: Snapshot) -> dict[str, Any]:
-    """One WebSocket ``frame`` message: grids, reasons, position, health, seq, time."""
+    """One WebSocket ``frame`` message: grids, reasons, position, health, zones, seq, time."""
     body = frames(snap)
     body.update(type="frame", position=position(snap), health=health_summary(snap),
                 trail_mm=[[round(x), round(y)] for x, y in snap.trail_mm],
+                zones=[zone_brief(z) for z in snap.zones],
                 server_time=round(snap.wall_time, 4))
     return body
 

@@ -1,4 +1,5 @@
-"""``WS /ws``: a ``hello``, then ``frame`` messages at up to the chip rate.
+"""``WS /ws``: a ``hello``, then ``frame`` messages at up to the chip rate, and ``zone``
+messages whenever a zone changes state.
 
 Each client has a one-item slot in the hub (newest wins), its own sender task and its own
 receiver task, so a client that never reads only loses frames: it cannot grow memory or
@@ -156,7 +157,12 @@ async def _send_loop(websocket: WebSocket, svc: Any, sub: Any, client: _Client) 
     send, messages, observe = websocket.send, svc.messages, svc.metrics.latency.observe
     monotonic = time.monotonic
     while True:
-        snap = await sub.next()
+        await sub.wait()
+        for event_text in sub.take_messages():  # zone changes etc.: never rate-limited
+            await send({"type": "websocket.send", "text": event_text})
+        snap = sub.poll()
+        if snap is None:
+            continue
         if client.max_hz:
             wait_s = last_sent_s + 1.0 / client.max_hz - monotonic()
             if wait_s > 0:
