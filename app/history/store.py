@@ -76,6 +76,12 @@ CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
 Connect = Callable[[str], sqlite3.Connection]
 
 
+def _vacuum(conn: sqlite3.Connection) -> None:
+    """Give free pages back to the file system. ``executescript`` runs the pragma to the
+    end; ``execute`` would step it once, which frees a single page."""
+    conn.executescript("PRAGMA incremental_vacuum;")
+
+
 def default_connect(path: str) -> sqlite3.Connection:
     """The writer's connection (autocommit off; transactions are explicit)."""
     return sqlite3.connect(path, timeout=5.0, isolation_level=None, check_same_thread=False)
@@ -462,9 +468,9 @@ class HistoryStore:
                 conn.execute("COMMIT")
                 deleted[table] += gone
                 break
-            conn.execute("PRAGMA incremental_vacuum")
+            _vacuum(conn)
         if deleted["positions"] or deleted["events"]:
-            conn.execute("PRAGMA incremental_vacuum")
+            _vacuum(conn)
             conn.execute("PRAGMA wal_checkpoint(TRUNCATE)")
             log.info("history retention: deleted %d positions and %d events",
                      deleted["positions"], deleted["events"])
