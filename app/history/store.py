@@ -148,7 +148,8 @@ class HistoryStore:
         self.path = path
         self.retention_s = retention_days * 86_400.0
         self.max_bytes = int(max_mb * 1024 * 1024)
-        self._connect = connect
+        self.connect = connect
+        """Opens the writing connection (the boundary to the disk; tests swap it)."""
         self._clock = clock
         self._queue: queue.Queue[Any] = queue.Queue(maxsize=queue_rows)
         self._thread: threading.Thread | None = None
@@ -282,7 +283,7 @@ class HistoryStore:
     def _open(self) -> None:
         self._close_connection()
         self.path.parent.mkdir(parents=True, exist_ok=True)
-        conn = self._connect(str(self.path))
+        conn = self.connect(str(self.path))
         try:
             fresh = conn.execute("PRAGMA page_count").fetchone()[0] == 0
             if fresh:

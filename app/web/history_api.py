@@ -104,7 +104,7 @@ def _range(since: float | None, until: float | None) -> tuple[float, float] | JS
     end = time.time() if until is None else until
     start = end - 3600.0 if since is None else since
     if start > end:
-        return _invalid("since", f"since ({start:g}) is after until ({end:g}); both are Unix "
+        return _invalid("query.since", f"since ({start:g}) is after until ({end:g}); both are Unix "
                         "seconds, since first")
     return max(0.0, start), end
 
@@ -168,7 +168,7 @@ async def get_occupancy(request: Request, since: float | None = Since,
     if isinstance(span, JSONResponse):
         return span
     if span[1] - span[0] > MAX_OCCUPANCY_S:
-        return _invalid("since", f"range of {(span[1] - span[0]) / 86400:.0f} days; at most "
+        return _invalid("query.since", f"range of {(span[1] - span[0]) / 86400:.0f} days; at most "
                         "366 days per request")
     names = {z.id: z.label for z in request.app.state.service.zones.runtime.configs}
     zones = await _run(request, "occupancy", span[0], span[1], names)

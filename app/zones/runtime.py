@@ -44,8 +44,11 @@ def positions_from_result(result: TrackResult) -> list[Position]:
 
     The one place that reads the tracker's output: today's tracker reports at most one
     target; a multi-target tracker adds its positions here (the linker gives them ids).
+    A coasting track (the tracker's prediction, no measurement this frame) is not a
+    sighting: zones hold rather than follow a guess that drifts away as its sigma grows.
     """
-    if not result.valid or result.x_mm is None or result.y_mm is None:
+    if not result.valid or result.x_mm is None or result.y_mm is None \
+            or "coasting" in result.flags:
         return []
     return [(float(result.x_mm), float(result.y_mm), result.sigma_mm)]
 
