@@ -55,5 +55,6 @@ def _check(args: argparse.Namespace) -> int:
         raise ConfigError([f"{args.file}: no such file"])
     settings = validate_config_file(args.file)
     print(f"{args.file}: OK ({len(settings.sensors)} sensors, resolution {settings.resolution}, "
-          f"{settings.ranging_hz} Hz, estimator {settings.estimator})")
+          f"{settings.ranging_hz} Hz, estimator {settings.estimator}, "
+          f"{len(settings.zones)} zones)")
     return 0
