@@ -110,6 +110,10 @@ class Controller:
         if unknown:
             raise ControlError(f"{unknown[0]}: unknown setting", status=422,
                                fields={k: "unknown setting" for k in unknown})
+        if "zones" in patch:
+            raise ControlError("zones: change them with PUT /api/zones (validated, saved, "
+                               "applied live)", status=422,
+                               fields={"zones": "use PUT /api/zones"})
         fixed = sorted(k for k in patch if k not in LIVE_KEYS)
         if fixed:
             raise ControlError(

@@ -171,3 +171,11 @@ def test_a_zone_turns_occupied_when_the_target_walks_in_and_clears_when_it_leave
         assert cleared["cause"] == "hold_expired" and "longer than hold_s 0.5 s" in \
             cleared["reason"]
         assert 5.0 <= cleared["t"] - occupied["t"] <= 7.5
+
+
+def test_put_config_with_zones_points_to_the_zones_endpoint(tmp_path: Path,
+                                                            firmware: Any) -> None:
+    with zone_service(tmp_path, firmware) as client:
+        res = client.put("/api/config", json={"zones": [zone("desk", MIDDLE)]})
+        assert res.status_code == 422 and "PUT /api/zones" in res.json()["detail"]
+        assert client.get("/api/zones").json()["zones"] == []
