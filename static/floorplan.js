@@ -13,6 +13,21 @@ export class FloorPlan {
     this.position = null;
     this.trail = [];
     this.markerPx = null;
+    // Layers drawn above the floor and the sensors, below the trail and the target:
+    // objects with draw(ctx, view); view = { w, h, scale, toPx, dpr } (canvas pixels).
+    this.overlays = [];
+  }
+
+  // Canvas CSS pixels <-> world millimetres (for pointer input and tests).
+  toWorld(cssX, cssY) {
+    const { scale, dpr, h, ox, oy, b } = this.layout();
+    return [b.x0 + (cssX * dpr - ox) / scale, b.y0 + (h - oy - cssY * dpr) / scale];
+  }
+
+  toCss(x, y) {
+    const { toPx, dpr } = this.layout();
+    const [px, py] = toPx(x, y);
+    return [px / dpr, py / dpr];
   }
 
   setRig(rig) {
@@ -47,7 +62,7 @@ export class FloorPlan {
     const oy = (h - scale * (b.y1 - b.y0)) / 2;
     // screen y grows downward; world +y is drawn upward
     const toPx = (x, y) => [ox + (x - b.x0) * scale, h - oy - (y - b.y0) * scale];
-    return { w, h, scale, toPx, dpr };
+    return { w, h, scale, toPx, dpr, ox, oy, b };
   }
 
   draw() {
@@ -119,6 +134,7 @@ export class FloorPlan {
       ctx.fillStyle = "#dfe7f2";
       ctx.fillText(s.id, px, py + 20 * dpr);
     }
+    for (const overlay of this.overlays) overlay.draw(ctx, { w, h, scale, toPx, dpr });
     // trail, oldest faintest
     const n = this.trail.length;
     for (let i = 1; i < n; i++) {

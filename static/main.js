@@ -3,6 +3,8 @@
 import { Live } from "./ws.js";
 import { Heatmap, drawLegend } from "./heatmap.js";
 import { FloorPlan } from "./floorplan.js";
+import { ZoneEditor } from "./zones.js";
+import { HistoryView } from "./history.js";
 
 const $ = (id) => document.getElementById(id);
 const plan = new FloorPlan($("floorplan"));
@@ -16,6 +18,10 @@ const arrivals = [];
 const tokenInput = $("token");
 tokenInput.value = localStorage.getItem("tof-tracker-token") || "";
 tokenInput.addEventListener("change", () => localStorage.setItem("tof-tracker-token", tokenInput.value));
+const history = new HistoryView($("history-panel"), FloorPlan);
+const zones = new ZoneEditor(plan, $("zones-panel"), { token: () => tokenInput.value,
+  onZones: (list) => history.setZones(list) });
+window.tofTracker = { plan, zones, history }; // for scripts and the browser tests
 
 function say(text, isError = false) {
   const el = $("message");
@@ -64,6 +70,7 @@ function setBadge(mode) {
 function onHello(hello) {
   setBadge(hello.mode);
   plan.setRig(hello.rig);
+  history.setRig(hello.rig);
   sensorIds = hello.rig.sensors.map((s) => s.id);
   sensorIds.slice(0, 2).forEach((id, i) => { $(`cap-${i}`).textContent = id; });
   $("estimator").value = hello.estimator;
@@ -90,6 +97,7 @@ function draw() {
   const msg = latest;
   if (!msg) return;
   const p = msg.position;
+  zones.onFrame(msg);
   plan.update(p, msg.trail_mm);
   sensorIds.slice(0, 2).forEach((id, i) => heatmaps[i].update(msg.sensors[id]));
   $("x").textContent = fmt(p.x_mm);
@@ -141,4 +149,9 @@ window.addEventListener("resize", () => {
   heatmaps.forEach((h) => h.draw());
 });
 const maxHz = Number(new URLSearchParams(location.search).get("max_hz")) || null;
-new Live("/ws", { onHello, onFrame, onState, maxHz }).connect();
+function onMessage(msg) {
+  zones.onMessage(msg);
+  if (msg.type === "zone") history.onZoneEvent();
+}
+
+new Live("/ws", { onHello, onFrame, onState, onMessage, maxHz }).connect();

@@ -89,29 +89,32 @@ class HistoryReader:
         finally:
             conn.close()
 
-    def page(self, since_s: float, until_s: float, limit: int) -> Page:
+    def page(self, since_s: float, until_s: float, limit: int, what: str = "both") -> Page:
         """Positions and events in [since, until), at most ``limit`` of each, oldest first.
 
         A page ends where either list would exceed ``limit``; both lists cover the same
-        time span, so following ``next_since`` yields every row exactly once.
+        time span, so following ``next_since`` yields every row exactly once. ``what``
+        (``both``, ``positions``, ``events``) leaves the other list empty.
         """
         lo, hi = _ms(since_s), _ms(until_s)
-        pos = self._query("SELECT t_ms, track, x_mm, y_mm, sigma_mm FROM positions WHERE "
-                          "t_ms >= ? AND t_ms < ? ORDER BY t_ms, track LIMIT ?",
-                          (lo, hi, limit + 1))
-        ev = self._query("SELECT t_ms, zone, kind, track, cause, reason FROM events WHERE "
-                         "t_ms >= ? AND t_ms < ? ORDER BY t_ms, id LIMIT ?",
-                         (lo, hi, limit + 1))
+        pos = [] if what == "events" else self._query(
+            "SELECT t_ms, track, x_mm, y_mm, sigma_mm FROM positions WHERE t_ms >= ? AND "
+            "t_ms < ? ORDER BY t_ms, track LIMIT ?", (lo, hi, limit + 1))
+        ev = [] if what == "positions" else self._query(
+            "SELECT t_ms, zone, kind, track, cause, reason FROM events WHERE t_ms >= ? AND "
+            "t_ms < ? ORDER BY t_ms, id LIMIT ?", (lo, hi, limit + 1))
         end = hi
         for rows in (pos, ev):
             if len(rows) > limit:
                 end = min(end, int(rows[limit][0]))
         if end <= lo:  # more than `limit` rows at one instant: that instant is one page
             end = lo + 1
-            pos = self._query("SELECT t_ms, track, x_mm, y_mm, sigma_mm FROM positions "
-                              "WHERE t_ms = ? ORDER BY track", (lo,))
-            ev = self._query("SELECT t_ms, zone, kind, track, cause, reason FROM events "
-                             "WHERE t_ms = ? ORDER BY id", (lo,))
+            pos = [] if what == "events" else self._query(
+                "SELECT t_ms, track, x_mm, y_mm, sigma_mm FROM positions WHERE t_ms = ? "
+                "ORDER BY track", (lo,))
+            ev = [] if what == "positions" else self._query(
+                "SELECT t_ms, zone, kind, track, cause, reason FROM events WHERE t_ms = ? "
+                "ORDER BY id", (lo,))
         positions = [{"t": int(t) / 1000, "track": k, "x_mm": x, "y_mm": y, "sigma_mm": s}
                      for t, k, x, y, s in pos if int(t) < end]
         events = [{"t": int(t) / 1000, "zone": z, "event": kind, "track": k, "cause": c,

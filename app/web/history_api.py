@@ -131,12 +131,14 @@ async def _run(request: Request, fn_name: str, *args: Any) -> Any:
 async def get_history(request: Request, since: float | None = Since,
                       until: float | None = Until,
                       limit: int = Query(1000, ge=1, le=10_000,
-                                         description="rows per list per page")) -> Any:
+                                         description="rows per list per page"),
+                      what: Literal["both", "positions", "events"] = Query(
+                          "both", description="leave out the other list")) -> Any:
     """Positions and zone events in [since, until), oldest first, a page at a time."""
     span = _range(since, until)
     if isinstance(span, JSONResponse):
         return span
-    page = await _run(request, "page", span[0], span[1], limit)
+    page = await _run(request, "page", span[0], span[1], limit, what)
     if isinstance(page, JSONResponse):
         return page
     return {"since": span[0], "until": span[1], "positions": page.positions,

@@ -117,3 +117,11 @@ def test_a_missing_database_reads_as_empty(tmp_path: Path) -> None:
     assert reader.page(T0, T0 + 1, 10).positions == []
     assert reader.heatmap(T0, T0 + 1, 100) == []
     assert "".join(reader.export_csv(T0, T0 + 1, "events")).startswith("t,utc,zone")
+
+
+def test_a_page_of_events_only(db: Path) -> None:
+    write(db, [PositionRow(T0 + k, 1, k, 0, 3, 0.2) for k in range(5)],
+          [EventRow(T0 + 2.5, "z", "entered", 1, "inside", "e")])
+    page = HistoryReader(db).page(T0, T0 + 10, 2, "events")
+    assert page.positions == [] and [e["reason"] for e in page.events] == ["e"]
+    assert page.next_since is None  # positions left out do not cut the page
