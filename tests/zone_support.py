@@ -17,7 +17,7 @@ from svc_helpers import FAST_BACKOFF, both_ok, make_settings, wait_for
 from app.service.sources import sim_rig
 from app.web.main import create_app
 from drivers.firmware import load_firmware
-from drivers.sim.motion import Schedule, Segment
+from drivers.sim.motion import Trajectory
 from drivers.sim.scene import Scene, SimTarget
 
 MIDDLE = [[370, 400], [570, 400], [570, 600], [370, 600]]
@@ -36,10 +36,22 @@ def firmware() -> Any:
     return load_firmware(None, None)
 
 
-def schedule_scene(*segments: tuple[float, float, tuple[float, float] | None]) -> Scene:
-    """The paper's rig with one target following (t0, t1, (x, y) | None) segments."""
-    path = Schedule(tuple(Segment(t0, t1, None, xy) for t0, t1, xy in segments))
-    return Scene.paper_rig(targets=[SimTarget(path)])
+class MovableTarget(Trajectory):
+    """A target the test puts down and takes away (``xy``; None: absent), so a visit starts
+    when the test says, however long the service took to start."""
+
+    def __init__(self) -> None:
+        self.xy: tuple[float, float] | None = None
+
+    def at(self, t_s: float) -> tuple[str | None, float, float] | None:
+        xy = self.xy
+        return None if xy is None else (None, xy[0], xy[1])
+
+
+def movable_scene() -> tuple[Scene, MovableTarget]:
+    """The paper's rig with a :class:`MovableTarget` (rendered in the test's process)."""
+    target = MovableTarget()
+    return Scene.paper_rig(targets=[SimTarget(target)]), target
 
 
 @contextmanager

@@ -13,7 +13,7 @@ from typing import Any
 
 import pytest
 from svc_helpers import wait_for
-from zone_support import MIDDLE, schedule_scene, zone, zone_service
+from zone_support import MIDDLE, movable_scene, zone, zone_service
 
 from app.history import store as store_mod
 
@@ -25,23 +25,27 @@ def history_ready(client: Any, predicate: Any, timeout_s: float = 20.0) -> Any:
 
 def test_a_visit_is_recorded_as_events_positions_heatmap_and_occupancy(
         tmp_path: Path, firmware: Any) -> None:
-    # absent 1.5 s, 4 s at (470, 500), gone: one visit to the middle zone
-    scene = schedule_scene((0.0, 1.5, None), (1.5, 5.5, (470.0, 500.0)), (5.5, 60.0, None))
+    # one visit: the target stands at (470, 500) for 4 s in the middle zone
+    scene, target = movable_scene()
     started = time.time()
     with zone_service(tmp_path, firmware, scene=scene,
                       zones=[zone("middle", MIDDLE, hold_s=0.3)]) as client:
-        wait_for(client, lambda b: any(z["id"] == "middle" and z["state"] == "empty"
-                                       and z["reason"].startswith("cleared")
-                                       for z in b["zones"]), "/api/zones", 20)
+        target.xy = (470.0, 500.0)
+        wait_for(client, lambda b: b["zones"][0]["state"] == "occupied", "/api/zones", 20)
+        time.sleep(4.0)
+        target.xy = None
+        wait_for(client, lambda b: b["zones"][0]["reason"].startswith("cleared"),
+                 "/api/zones", 20)
         history_ready(client, lambda h: h["written_events"] >= 4)
         until = time.time() + 1
         page = client.get("/api/history", params={"since": started, "until": until}).json()
         kinds = [e["event"] for e in page["events"] if e["zone"] == "middle"]
         assert kinds == ["entered", "occupied", "left", "cleared"]
         assert page["next_since"] is None
-        # positions at the default 5 Hz while the target was tracked (about 4 s: 20 rows)
+        # positions at the default 5 Hz while the target was tracked (4 s and a little
+        # more before the zone turned on: 20-30 rows)
         positions = page["positions"]
-        assert 12 <= len(positions) <= 26, len(positions)
+        assert 18 <= len(positions) <= 32, len(positions)
         # on the 0.2 s grid: 5 per second on average, never two chip frames (15 Hz) in a row
         span = positions[-1]["t"] - positions[0]["t"]
         assert 4.5 <= (len(positions) - 1) / span <= 5.5
@@ -59,7 +63,7 @@ def test_a_visit_is_recorded_as_events_positions_heatmap_and_occupancy(
                          params={"since": started, "until": until}).json()
         middle = next(z for z in occ["zones"] if z["id"] == "middle")
         assert middle["name"] == "Middle"
-        assert 3.0 <= middle["occupied_s"] <= 5.5
+        assert 4.0 <= middle["occupied_s"] <= 6.5
         assert sum(h["occupied_s"] for h in middle["hours"]) == pytest.approx(
             middle["occupied_s"])
 

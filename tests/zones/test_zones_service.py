@@ -12,7 +12,7 @@ import pytest
 from zone_support import (
     CORNER,
     MIDDLE,
-    schedule_scene,
+    movable_scene,
     wait_zone,
     zone,
     zone_service,
@@ -149,28 +149,34 @@ def test_saved_zones_survive_a_restart_unless_the_config_file_changed(
 
 def test_a_zone_turns_occupied_when_the_target_walks_in_and_clears_when_it_leaves(
         tmp_path: Path, firmware: Any) -> None:
-    # the target is absent for 2 s, stands at (470, 500) for 6 s, then is gone
-    scene = schedule_scene((0.0, 2.0, None), (2.0, 8.0, (470.0, 500.0)), (8.0, 60.0, None))
+    scene, target = movable_scene()
     with zone_service(tmp_path, firmware, scene=scene,
                       zones=[zone("middle", MIDDLE, hold_s=0.5)]) as client, \
             client.websocket_connect("/ws") as ws:
-        changes = []
+        time.sleep(0.5)  # the empty scene first
+        target.xy = (470.0, 500.0)
+        changes: list[dict[str, Any]] = []
+        removed_at = None
         deadline = time.monotonic() + 30
         while time.monotonic() < deadline and not (changes and changes[-1]["event"] ==
                                                    "cleared"):
             msg = ws.receive_json()
             if msg["type"] == "zone" and msg["id"] == "middle":
                 changes.append(msg)
+                if msg["event"] == "occupied":
+                    time.sleep(2.0)  # stand there for a while, then leave
+                    target.xy = None
+                    removed_at = time.time()
         events = [m["event"] for m in changes if m["event"] in ("occupied", "cleared")]
         assert events == ["occupied", "cleared"], changes
-        occupied = next(m for m in changes if m["event"] == "occupied")
         cleared = changes[-1]
-        # lost after the tracker's 0.5 s, then held 0.5 s: a track that stops being seen
-        # inside is held first (a state change without an event), then leaves
-        assert "held for up to 0.5 s" in " ".join(m["reason"] for m in changes)
+        # the tracker drops the lost target within 0.5 s and the zone holds it 0.5 s more:
+        # a track that stops being seen inside is held (a change without an event) first
+        assert any("held for up to 0.5 s" in m["reason"] and m["event"] is None
+                   for m in changes)
         assert cleared["cause"] == "hold_expired" and "longer than hold_s 0.5 s" in \
             cleared["reason"]
-        assert 5.0 <= cleared["t"] - occupied["t"] <= 7.5
+        assert removed_at is not None and 0.5 <= cleared["t"] - removed_at <= 3.0
 
 
 def test_put_config_with_zones_points_to_the_zones_endpoint(tmp_path: Path,
