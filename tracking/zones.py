@@ -151,21 +151,9 @@ class PolygonSet:
 
     def __init__(self, polygons: Sequence[FloatArray]) -> None:
         self.count = len(polygons)
-        if not polygons:
-            self._a = np.zeros((0, 2))
-            self._starts = np.zeros(0, dtype=np.intp)
-            return
-        a = np.concatenate([np.asarray(p, dtype=np.float64) for p in polygons])
-        b = np.concatenate([np.roll(np.asarray(p, dtype=np.float64), -1, axis=0)
-                            for p in polygons])
-        self._starts = np.cumsum([0] + [len(p) for p in polygons[:-1]]).astype(np.intp)
-        self._a, self._b = a, b
-        self._d = b - a
-        self._len2 = np.maximum(np.einsum("ij,ij->i", self._d, self._d), 1e-12)
-        # for the crossing test: edges that straddle a horizontal line through the point
-        self._ay, self._by = a[:, 1], b[:, 1]
-        dy = self._by - self._ay
-        self._slope = np.divide(self._d[:, 0], dy, out=np.zeros_like(dy), where=dy != 0)
+        self._polygons = [np.asarray(p, dtype=np.float64) for p in polygons]
+        self._edges = _Edges(self._polygons)
+        self._each: list[_Edges] = []
 
     def signed_distance(self, points_mm: FloatArray) -> FloatArray:
         """Distance from each point to each polygon's outline, mm, negative inside.
@@ -175,17 +163,41 @@ class PolygonSet:
         pts = np.asarray(points_mm, dtype=np.float64).reshape(-1, 2)
         if self.count == 0:
             return np.zeros((len(pts), 0))
+        return self._edges.signed_distance(pts)
+
+    def signed_distance_to(self, points_mm: FloatArray, index: int) -> FloatArray:
+        """Like :meth:`signed_distance` for polygon ``index`` alone, shape (N,)."""
+        if not self._each:
+            self._each = [_Edges([p]) for p in self._polygons]
+        return self._each[index].signed_distance(points_mm)[:, 0]
+
+
+class _Edges:
+    """The edges of some polygons, laid out for the vectorised distance and crossing test."""
+
+    def __init__(self, polygons: Sequence[FloatArray]) -> None:
+        if not polygons:
+            return
+        a = np.concatenate(polygons)
+        b = np.concatenate([np.roll(p, -1, axis=0) for p in polygons])
+        self.starts = np.cumsum([0] + [len(p) for p in polygons[:-1]]).astype(np.intp)
+        self.ax, self.ay, self.by = a[:, 0], a[:, 1], b[:, 1]
+        self.dx, self.dy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
+        self.inv_len2 = 1.0 / np.maximum(self.dx * self.dx + self.dy * self.dy, 1e-12)
+        # for the crossing test: x where each edge meets a horizontal line
+        self.slope = np.divide(self.dx, self.dy, out=np.zeros_like(self.dy),
+                               where=self.dy != 0)
+
+    def signed_distance(self, pts: FloatArray) -> FloatArray:
         px, py = pts[:, 0:1], pts[:, 1:2]
-        wx, wy = px - self._a[:, 0], py - self._a[:, 1]                # (N, E)
-        t = np.clip((wx * self._d[:, 0] + wy * self._d[:, 1]) / self._len2, 0.0, 1.0)
-        ex, ey = wx - t * self._d[:, 0], wy - t * self._d[:, 1]
-        dist = np.sqrt(np.minimum.reduceat(ex * ex + ey * ey, self._starts, axis=1))
+        wx, wy = px - self.ax, py - self.ay                              # (N, E)
+        t = np.clip((wx * self.dx + wy * self.dy) * self.inv_len2, 0.0, 1.0)
+        ex, ey = wx - t * self.dx, wy - t * self.dy
+        dist = np.sqrt(np.minimum.reduceat(ex * ex + ey * ey, self.starts, axis=1))
         # even-odd rule: count edges crossed by a ray from the point toward +x
-        straddle = (self._ay > py) != (self._by > py)
-        x_cross = self._a[:, 0] + (py - self._ay) * self._slope
-        crossings = np.add.reduceat((straddle & (px < x_cross)).astype(np.int32),
-                                    self._starts, axis=1)
-        return np.where(crossings % 2 == 1, -dist, dist)
+        crossed = ((self.ay > py) != (self.by > py)) & (px < self.ax + wy * self.slope)
+        odd = np.add.reduceat(crossed, self.starts, axis=1, dtype=np.int32) & 1
+        return np.where(odd == 1, -dist, dist)
 
 
 def _disc_unit_samples(n: int = DISC_SAMPLES) -> FloatArray:
@@ -205,15 +217,24 @@ def disc_fractions(polygons: PolygonSet, centres_mm: FloatArray, sigmas_mm: Floa
 
     ``centres_mm`` (T, 2), ``sigmas_mm`` (T,) (0 or NaN: a point), ``grow_mm`` (Z,) per
     polygon. Returns two arrays of shape (T, Z) with values in [0, 1].
+
+    The signed distance d of a disc's centre settles most pairs at once (it changes by at
+    most the distance moved): the disc is wholly inside the polygon when d <= -sigma and
+    wholly outside when d >= sigma, and likewise for the grown polygon with d - grow. Only
+    discs that straddle an outline are sampled, so the cost stays small with many zones.
     """
     centres = np.asarray(centres_mm, dtype=np.float64).reshape(-1, 2)
-    sig = np.nan_to_num(np.asarray(sigmas_mm, dtype=np.float64), nan=0.0)
-    sig = np.maximum(sig, 0.0)
-    n_t, n_s = len(centres), len(_UNIT_DISC)
-    pts = centres[:, None, :] + sig[:, None, None] * _UNIT_DISC[None, :, :]    # (T, S, 2)
-    sd = polygons.signed_distance(pts.reshape(-1, 2)).reshape(n_t, n_s, polygons.count)
-    inside = np.mean(sd <= 0.0, axis=1)
-    grown = np.mean(sd <= np.asarray(grow_mm, dtype=np.float64)[None, None, :], axis=1)
+    sig = np.asarray(sigmas_mm, dtype=np.float64).reshape(-1, 1)
+    sig = np.where(sig > 0, sig, 0.0)  # NaN and negative: a point
+    grow = np.asarray(grow_mm, dtype=np.float64).reshape(1, -1)
+    d = polygons.signed_distance(centres)                                     # (T, Z)
+    inside = (d <= -sig).astype(np.float64)
+    grown = (d - grow <= -sig).astype(np.float64)
+    straddles = ((d > -sig) & (d < sig)) | ((d - grow > -sig) & (d - grow < sig))
+    for t, z in zip(*np.nonzero(straddles), strict=True):
+        sd = polygons.signed_distance_to(centres[t] + sig[t, 0] * _UNIT_DISC, int(z))
+        inside[t, z] = np.count_nonzero(sd <= 0.0) / len(sd)
+        grown[t, z] = np.count_nonzero(sd <= grow[0, z]) / len(sd)
     return inside, grown
 
 
@@ -345,6 +366,8 @@ class _ZoneRuntime:
     since_t_s: float | None = None
     reason: str = "no track has been in this zone"
     state: StateName = "empty"
+    view: ZoneState | None = None
+    """The last :class:`ZoneState` built; None once anything it shows has changed."""
 
 
 def _pct(share: float) -> str:
@@ -432,6 +455,7 @@ class ZoneEngine:
             rt.since_t_s = t_s
         rt.members.clear()
         rt.state = "empty"
+        rt.view = None
         return events
 
     def update(self, t_s: float, observations: Sequence[Observation]) -> list[ZoneEvent]:
@@ -452,8 +476,11 @@ class ZoneEngine:
         else:
             inside = grown = np.zeros((0, len(self._order)))
         suppressed: dict[int, str] = {}
+        reached = np.any(inside >= MOSTLY_INSIDE, axis=0)
         for z, rt in enumerate(self._order):
             kind = rt.zone.kind
+            if not (reached[z] or rt.members or rt.waiting or rt.suppressed):
+                continue  # nobody in it before or now: nothing can change
             if kind == "exclusion":
                 self._update_exclusion(rt, t_s, obs, inside[:, z], grown[:, z], suppressed)
                 continue
@@ -476,7 +503,7 @@ class ZoneEngine:
                 now.append(o.track)
                 suppressed.setdefault(o.track, rt.zone.id)
         if set(now) != before:
-            rt.since_t_s = t_s
+            rt.since_t_s, rt.view = t_s, None
             rt.reason = (f"suppressing track {', '.join(map(str, now))}: inside this exclusion "
                          "zone, so no other zone counts it" if now else
                          "no track inside: nothing suppressed")
@@ -539,9 +566,11 @@ class ZoneEngine:
             events.append(ZoneEvent(t_s, zone.id, "cleared", last.track, last.cause,
                                     f"cleared: {last.reason}"))
             reason = events[-1].reason
-        if waiting and tuple(waiting) != rt.waiting and not rt.members:
-            reason = (f"track {', '.join(map(str, waiting))} inside but not counted: it has "
-                      "not passed through an entry zone")
+        if tuple(waiting) != rt.waiting:
+            rt.view = None
+            if waiting and not rt.members:
+                reason = (f"track {', '.join(map(str, waiting))} inside but not counted: it "
+                          "has not passed through an entry zone")
         rt.waiting = tuple(waiting)
         state: StateName = "empty"
         if rt.members:
@@ -549,21 +578,22 @@ class ZoneEngine:
         if reason is not None:
             rt.reason = reason
         if reason is not None or state != rt.state:
-            rt.since_t_s = t_s
+            rt.since_t_s, rt.view = t_s, None
         rt.state = state
         return events
 
     def states(self) -> tuple[ZoneState, ...]:
-        """Every zone's state, in the order the zones were given."""
-        out = []
+        """Every zone's state, in the order the zones were given (an unchanged zone's
+        :class:`ZoneState` is the same object as last time)."""
         for rt in self._zones.values():
-            out.append(ZoneState(
-                zone_id=rt.zone.id, kind=rt.zone.kind, state=rt.state,
-                tracks=tuple(t for t, m in rt.members.items() if not m.held),
-                held=tuple(t for t, m in rt.members.items() if m.held),
-                waiting=rt.waiting, suppressed=rt.suppressed, since_t_s=rt.since_t_s,
-                reason=rt.reason))
-        return tuple(out)
+            if rt.view is None:
+                rt.view = ZoneState(
+                    zone_id=rt.zone.id, kind=rt.zone.kind, state=rt.state,
+                    tracks=tuple(t for t, m in rt.members.items() if not m.held),
+                    held=tuple(t for t, m in rt.members.items() if m.held),
+                    waiting=rt.waiting, suppressed=rt.suppressed, since_t_s=rt.since_t_s,
+                    reason=rt.reason)
+        return tuple(rt.view for rt in self._zones.values() if rt.view is not None)
 
     def admitted(self, track: int) -> bool:
         """True when ``track`` may occupy presence zones (passed an entry zone, or none exist)."""

@@ -53,12 +53,6 @@ def positions_from_result(result: TrackResult) -> list[Position]:
     return [(float(result.x_mm), float(result.y_mm), result.sigma_mm)]
 
 
-def _visible_state(state: ZoneState | None) -> tuple[object, ...] | None:
-    if state is None:
-        return None
-    return (state.state, state.tracks, state.held, state.waiting, state.suppressed)
-
-
 class ZoneRuntime:
     """Owns the configured zones, the engine and the linker."""
 
@@ -110,7 +104,7 @@ class ZoneRuntime:
         before = {s.zone_id: s for s in self.states}
         touched = {e.zone_id for e in events}
         changed = tuple(s for s in states if s.zone_id in touched
-                        or _visible_state(before.get(s.zone_id)) != _visible_state(s))
+                        or before.get(s.zone_id) is not s)
         self.states = states
         self.events_total += len(events)
         if not (changed or observations or removed):
