@@ -34,9 +34,13 @@ class HistoryRecorder:
             if t + 1e-6 < due:
                 self._due[o.track] = (due, t)
                 continue
-            # the next sample one period after this one's slot; a late frame does not
-            # shift the grid, a long gap restarts it
-            nxt = due + self.period_s if t - due < self.period_s else t + self.period_s
+            # the next sample one period after this one's slot, so a late frame does not
+            # shift the grid (the average rate stays exact), but never sooner than half a
+            # period after this one; a long gap restarts the grid
+            if t - due < self.period_s:
+                nxt = max(due + self.period_s, t + 0.5 * self.period_s)
+            else:
+                nxt = t + self.period_s
             self._due[o.track] = (nxt, t)
             self.store.put_position(PositionRow(t, o.track, o.x_mm, o.y_mm, o.sigma_mm,
                                                 self.period_s))

@@ -25,12 +25,13 @@ def history_ready(client: Any, predicate: Any, timeout_s: float = 20.0) -> Any:
 
 def test_a_visit_is_recorded_as_events_positions_heatmap_and_occupancy(
         tmp_path: Path, firmware: Any) -> None:
-    # one visit: the target stands at (470, 500) for 4 s in the middle zone
+    # one visit: the target stands at (450, 550) for 4 s in the middle zone, in the middle
+    # of the 100 mm floor cell (400..500, 500..600)
     scene, target = movable_scene()
     started = time.time()
     with zone_service(tmp_path, firmware, scene=scene,
                       zones=[zone("middle", MIDDLE, hold_s=0.3)]) as client:
-        target.xy = (470.0, 500.0)
+        target.xy = (450.0, 550.0)
         wait_for(client, lambda b: b["zones"][0]["state"] == "occupied", "/api/zones", 20)
         time.sleep(4.0)
         target.xy = None
@@ -51,12 +52,13 @@ def test_a_visit_is_recorded_as_events_positions_heatmap_and_occupancy(
         assert 4.5 <= (len(positions) - 1) / span <= 5.5
         gaps = [b["t"] - a["t"] for a, b in itertools.pairwise(positions)]
         assert min(gaps) >= 0.1
-        assert all(abs(p["x_mm"] - 470) < 40 and abs(p["y_mm"] - 500) < 40 for p in positions)
-        # the heatmap puts that time into the 100 mm cell around (470, 500)
+        assert all(abs(p["x_mm"] - 450) < 40 and abs(p["y_mm"] - 550) < 40 for p in positions)
+        # the heatmap puts that time into the 100 mm cell around the spot
         heat = client.get("/api/history/heatmap",
                           params={"since": started, "until": until, "cell_mm": 100}).json()
         main = max(heat["cells"], key=lambda c: c["seconds"])
         assert (main["x_mm"], main["y_mm"]) == (400, 500)
+        assert main["seconds"] >= 0.9 * heat["total_s"]
         assert heat["total_s"] == pytest.approx(len(positions) * 0.2)
         # occupancy: the zone was occupied for roughly the visit
         occ = client.get("/api/history/occupancy",
