@@ -4,21 +4,12 @@
 // Hook: new HistoryView(panelElement, FloorPlanClass) then view.setRig(rig) on "hello",
 // view.setZones(zones) when the zones change and view.onZoneEvent() on "zone" messages.
 
+import { el } from "./dom.js";
+
 const RANGES = [["hour", "Last hour", 3600], ["day", "Last day", 86400], ["week", "Last week", 604800]];
 const CELL_MM = { hour: 50, day: 50, week: 100 };
 const REFRESH_MS = 15000;
 const EVENT_PAGES = 10; // at most 10 000 events per range
-
-function el(tag, attrs = {}, ...children) {
-  const node = document.createElement(tag);
-  for (const [k, v] of Object.entries(attrs)) {
-    if (k === "class") node.className = v;
-    else if (k.startsWith("on")) node.addEventListener(k.slice(2), v);
-    else node.setAttribute(k, v);
-  }
-  node.append(...children);
-  return node;
-}
 
 function duration(s) {
   if (s < 10) return `${s.toFixed(1)} s`;

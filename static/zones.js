@@ -6,6 +6,8 @@
 // editor.onFrame(msg) for every "frame" message and editor.onMessage(msg) for "zone" and
 // "zones" messages.
 
+import { el } from "./dom.js";
+
 const KIND_LABEL = { presence: "presence", entry: "entry (gate)", exclusion: "exclusion" };
 const SNAP_MM = 5;
 const CLOSE_PX = 12; // a click this close to the first corner closes the outline
@@ -19,17 +21,6 @@ const COLOURS = {
   exclusion: { fill: "rgba(255, 90, 95, 0.16)", line: "#ff5a5f" },
   entry: { fill: "rgba(122, 167, 255, 0.14)", line: "#7aa7ff" },
 };
-
-function el(tag, attrs = {}, ...children) {
-  const node = document.createElement(tag);
-  for (const [k, v] of Object.entries(attrs)) {
-    if (k === "class") node.className = v;
-    else if (k.startsWith("on")) node.addEventListener(k.slice(2), v);
-    else node.setAttribute(k, v);
-  }
-  node.append(...children);
-  return node;
-}
 
 function snap(v) { return Math.round(v / SNAP_MM) * SNAP_MM; }
 

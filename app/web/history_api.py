@@ -48,9 +48,12 @@ class EventRowOut(BaseModel):
     reason: str
 
 
-class HistoryPageOut(BaseModel):
-    since: float
-    until: float
+class RangeOut(BaseModel):
+    since: float = Field(description="start of the range, Unix s")
+    until: float = Field(description="end of the range (exclusive), Unix s")
+
+
+class HistoryPageOut(RangeOut):
     positions: list[PositionRowOut] = Field(description="downsampled to [history] rate_hz")
     events: list[EventRowOut]
     next_since: float | None = Field(description="pass as since (same until) for the next "
@@ -63,9 +66,7 @@ class HeatCellOut(BaseModel):
     seconds: float = Field(description="time a track spent in the cell")
 
 
-class HeatmapOut(BaseModel):
-    since: float
-    until: float
+class HeatmapOut(RangeOut):
     cell_mm: int
     total_s: float
     cells: list[HeatCellOut] = Field(description="cells with any time, others are 0")
@@ -85,9 +86,7 @@ class ZoneOccupancyOut(BaseModel):
     hours: list[HourOut]
 
 
-class OccupancyOut(BaseModel):
-    since: float
-    until: float
+class OccupancyOut(RangeOut):
     zones: list[ZoneOccupancyOut]
 
 
