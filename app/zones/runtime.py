@@ -20,6 +20,7 @@ from tracking.zones import Observation, TrackLinker, ZoneEngine, ZoneEvent, Zone
 log = logging.getLogger(__name__)
 
 Position = tuple[float, float, float | None]
+_NOT_SEEN = frozenset({"coasting", "gated"})
 
 
 @dataclass(frozen=True)
@@ -46,9 +47,11 @@ def positions_from_result(result: TrackResult) -> list[Position]:
     target; a multi-target tracker adds its positions here (the linker gives them ids).
     A coasting track (the tracker's prediction, no measurement this frame) is not a
     sighting: zones hold rather than follow a guess that drifts away as its sigma grows.
+    Nor is a ``gated`` result (the raw estimate the tracker refused as a jump or an
+    outlier while its track coasts); two agreeing jumps restart the track, which counts.
     """
     if not result.valid or result.x_mm is None or result.y_mm is None \
-            or "coasting" in result.flags:
+            or _NOT_SEEN.intersection(result.flags):
         return []
     return [(float(result.x_mm), float(result.y_mm), result.sigma_mm)]
 
