@@ -129,6 +129,9 @@ class Settings(BaseSettings):
     calibration_path: Path | None = None
     data_dir: Path | None = Field(None, description="state (background model, firmware); "
                                   "default ~/.local/share/tof-tracker")
+    recordings_max_mb: float = Field(1000.0, gt=0, le=1_000_000,
+                                     description="disk the service's recordings may use in "
+                                     "<data_dir>/recordings; a recording stops at the limit")
     log_level: Literal["debug", "info", "warning", "error"] = "info"
     log_format: Literal["text", "json"] = "text"
 

@@ -160,6 +160,10 @@ class RecordingWriter:
         else:
             self.frame(item)
 
+    def flush(self) -> None:
+        """Hand what was written to the OS (a reader of the growing file sees whole lines)."""
+        self._file.flush()
+
     def close(self) -> None:
         self._file.close()
 

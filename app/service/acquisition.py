@@ -303,10 +303,22 @@ class Acquisition:
     def background(self) -> Any:
         return getattr(self.pipeline, "background", None)
 
+    def background_pairs(self) -> int:
+        """Frame pairs a background capture collects: about a second, at least five."""
+        return max(5, self.settings.ranging_hz)
+
     async def capture_background(self, pairs: int | None = None,
-                                 timeout_s: float = 10.0) -> Any:
-        """Collect ``pairs`` fresh frame pairs of the empty scene and learn them."""
-        wanted = pairs or max(5, self.settings.ranging_hz)
+                                 timeout_s: float | None = None,
+                                 on_pair: Callable[[int, int], None] | None = None) -> Any:
+        """Collect ``pairs`` fresh frame pairs of the empty scene and learn them.
+
+        ``on_pair(n, wanted)`` is called after each pair (a job's progress). The timeout,
+        by default 10 s or three times the capture at the current rate, raises
+        ``TimeoutError`` when the sensors deliver too few frames.
+        """
+        wanted = pairs or self.background_pairs()
+        if timeout_s is None:
+            timeout_s = max(10.0, 3.0 * wanted / self.settings.ranging_hz)
         collected: list[dict[str, ZoneFrame]] = []
         sub = self.hub.subscribe()
         try:
@@ -318,6 +330,8 @@ class Acquisition:
                     if snap.seq != last_seq and frames:
                         collected.append(frames)
                         last_seq = snap.seq
+                        if on_pair is not None:
+                            on_pair(len(collected), wanted)
         finally:
             self.hub.unsubscribe(sub)
         await self._in_pipeline(self.pipeline.capture_background, collected)

@@ -10,18 +10,18 @@ from __future__ import annotations
 import asyncio
 import concurrent.futures
 import logging
-import time
 from collections.abc import Callable, Coroutine, Mapping
-from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from pydantic import ValidationError
 
 from app.config import Settings, format_validation_error
 from app.service.acquisition import Acquisition
 from app.service.state_store import StateStore
-from tracking.frames import ZoneFrame
 from tracking.geometry import Rig
+
+if TYPE_CHECKING:
+    from app.jobs.manager import JobManager
 
 log = logging.getLogger(__name__)
 
@@ -42,30 +42,15 @@ class ControlError(Exception):
         self.fields = dict(fields or {})
 
 
-class _Recorder:
-    """Writes every frame the loop reads into a recording (contracts.md format)."""
-
-    def __init__(self, path: Path, writer: Any, start_s: float) -> None:
-        self.path = path
-        self.writer = writer
-        self.start_s = start_s
-        self.frames = 0
-
-    def __call__(self, frame: ZoneFrame) -> None:
-        import dataclasses
-
-        self.writer.frame(dataclasses.replace(frame, t_s=max(0.0, frame.t_s - self.start_s)))
-        self.frames += 1
-
-
 class Controller:
-    """Pause/resume, estimator, live config, background capture, recording."""
+    """Pause/resume, estimator, live config; background capture through the jobs."""
 
     def __init__(self, acquisition: Acquisition, store: StateStore) -> None:
         self.acq = acquisition
         self.store = store
         self.loop: asyncio.AbstractEventLoop | None = None
-        self._recorder: _Recorder | None = None
+        self.jobs: JobManager | None = None
+        """Set by the service: long actions (background capture, recording) are its jobs."""
         self._lock = asyncio.Lock()
         self.rig_listeners: list[Callable[[Rig], None]] = []
 
@@ -160,69 +145,26 @@ class Controller:
             return None
 
     async def capture_background(self) -> dict[str, Any]:
-        """Learn the empty scene from about one second of frames and persist it."""
-        if self.acq.paused:
-            raise ControlError("paused: resume before capturing the background")
-        try:
-            model = await self.acq.capture_background()
-        except TimeoutError:
-            raise ControlError("no frames arrived within 10 s; is any sensor delivering?",
-                               status=503) from None
-        path = self.store.save_background(self.settings.resolution, model.to_dict())
-        log.info("background model captured and saved to %s", path)
-        sensors = sorted(getattr(model, "sensors", {}) or {})
-        return {"saved": True, "resolution": self.settings.resolution, "sensors": sensors}
-
-    # -- recording ----------------------------------------------------------------------
+        """Run a ``background`` job to its end (the 3D panel's button; REST answers 202)."""
+        if self.jobs is None:
+            raise RuntimeError("the service is not running")
+        job = self.jobs.submit("background")
+        job = await self.jobs.wait(job.id)
+        if job.state != "done":
+            raise ControlError(job.error.detail if job.error else f"background {job.state}")
+        return job.result or {}
 
     @property
     def recording(self) -> dict[str, Any] | None:
-        rec = self._recorder
-        if rec is None:
+        """The running recording for health: its file, frames so far and job id."""
+        jobs = self.jobs
+        job = None if jobs is None else jobs.active("recording")
+        if jobs is None or job is None:
             return None
-        return {"file": rec.path.name, "frames": rec.frames}
-
-    async def start_recording(self, name: str | None = None) -> dict[str, Any]:
-        from drivers.recording import RecordingHeader, RecordingWriter
-
-        if self._recorder is not None:
-            raise ControlError(f"already recording to {self._recorder.path.name}; stop first")
-        name = name or time.strftime("rec-%Y%m%d-%H%M%S.jsonl", time.gmtime())
-        try:
-            path = self.store.recording_path(name)
-        except ValueError as exc:
-            raise ControlError(str(exc), status=422, fields={"name": str(exc)}) from None
-        if path.exists():
-            raise ControlError(f"{path.name} exists; choose another name", status=409,
-                               fields={"name": "exists"})
-        path.parent.mkdir(parents=True, exist_ok=True)
-        rig = self.acq.rig
-        header = RecordingHeader(resolution=rig.resolution, ranging_hz=self.settings.ranging_hz,
-                                 target_radius_mm=rig.target_radius_mm, sensors=rig.sensors,
-                                 meta={"source": self.acq.mode})
-        writer = RecordingWriter(path, header)
-        if hasattr(writer, "__enter__"):
-            writer = writer.__enter__()
-        self._recorder = _Recorder(path, writer, time.monotonic())
-        self.acq.frame_listeners.append(self._recorder)
-        log.info("recording to %s", path)
-        return {"recording": True, "file": path.name}
-
-    async def stop_recording(self) -> dict[str, Any]:
-        rec = self._recorder
-        if rec is None:
-            raise ControlError("not recording")
-        self._recorder = None
-        self.acq.frame_listeners.remove(rec)
-        closer = getattr(rec.writer, "close", None)
-        if callable(closer):
-            closer()
-        log.info("recording stopped: %s, %d frames", rec.path, rec.frames)
-        return {"recording": False, "file": rec.path.name, "frames": rec.frames}
-
-    async def close(self) -> None:
-        if self._recorder is not None:
-            await self.stop_recording()
+        ctx = jobs.context(job.id)
+        partial = (ctx.partial_result if ctx is not None else None) or {}
+        return {"file": job.params.get("name"), "frames": partial.get("frames", 0),
+                "job": job.id}
 
 
 def _guess_field(message: str, patch: Mapping[str, Any]) -> str:

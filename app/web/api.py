@@ -12,14 +12,12 @@ from app import __version__
 from app.service.control import ControlError, Controller
 from app.web import serialize
 from app.web.auth import require_token
+from app.web.config_schema import ConfigOut
+from app.web.errors import ErrorBody as ErrorBody
+from app.web.errors import control_error as control_error
+from app.web.errors import error_response, error_responses
 
 router = APIRouter()
-
-
-class ErrorBody(BaseModel):
-    error: str = Field(description="short machine-readable kind, e.g. 'unauthorized'")
-    detail: str = Field(description="what went wrong and what to do")
-    fields: dict[str, str] | None = Field(None, description="per-field problems (422)")
 
 
 class PositionOut(BaseModel):
@@ -93,30 +91,7 @@ class OkOut(BaseModel):
     paused: bool | None = None
 
 
-class BackgroundOut(BaseModel):
-    saved: bool
-    resolution: int
-    sensors: list[str]
-
-
-class RecordingOut(BaseModel):
-    recording: bool
-    file: str
-    frames: int | None = None
-
-
-class RecordingIn(BaseModel):
-    name: str | None = Field(None, max_length=100, description="file name inside the state "
-                             "dir's recordings/ (default rec-<time>.jsonl)")
-
-
-_ERRORS: dict[int | str, dict[str, Any]] = {
-    401: {"model": ErrorBody, "description": "missing or wrong bearer token"},
-    409: {"model": ErrorBody, "description": "refused in the current state"},
-    413: {"model": ErrorBody, "description": "request body too large"},
-    422: {"model": ErrorBody, "description": "invalid input; the field is named"},
-    503: {"model": ErrorBody, "description": "no frames"},
-}
+_ERRORS = error_responses(401, 409, 413, 422, 503)
 
 
 def _service(request: Request) -> Any:
@@ -129,16 +104,7 @@ def _controller(request: Request) -> Controller:
 
 
 def _no_data() -> JSONResponse:
-    return JSONResponse({"error": "no_data", "detail": "no snapshot yet: the service is "
-                         "starting"}, status_code=503)
-
-
-def control_error(exc: ControlError) -> JSONResponse:
-    kind = {401: "unauthorized", 409: "conflict", 422: "invalid", 503: "unavailable"}
-    body: dict[str, Any] = {"error": kind.get(exc.status, "error"), "detail": str(exc)}
-    if exc.fields:
-        body["fields"] = exc.fields
-    return JSONResponse(body, status_code=exc.status)
+    return error_response(503, "no snapshot yet: the service is starting", error="no_data")
 
 
 @router.get("/api/position", response_model=PositionOut, responses={503: _ERRORS[503]},
@@ -187,11 +153,11 @@ async def get_frames(request: Request) -> Any:
     return serialize.frames(snap)
 
 
-@router.get("/api/config", tags=["config"])
-async def get_config(request: Request) -> dict[str, Any]:
+@router.get("/api/config", tags=["config"], response_model=ConfigOut,
+            operation_id="getConfig")
+async def get_config(request: Request) -> Any:
     """The running configuration (the token masked)."""
-    data: dict[str, Any] = _service(request).settings.public_dict()
-    return data
+    return JSONResponse(_service(request).settings.public_dict())
 
 
 class ConfigPatch(BaseModel):
@@ -211,6 +177,7 @@ class ConfigPatch(BaseModel):
 
 
 @router.put("/api/config", dependencies=[Depends(require_token)], responses=_ERRORS,
+            response_model=ConfigOut, operation_id="updateConfig",
             tags=["config"], openapi_extra={"requestBody": {
                 "required": True,
                 "content": {"application/json": {"schema": ConfigPatch.model_json_schema()}}}})
@@ -233,7 +200,7 @@ async def put_config(request: Request) -> Any:
         new = await _controller(request).update_config(patch)
     except ControlError as exc:
         return control_error(exc)
-    return new.public_dict()
+    return JSONResponse(new.public_dict())
 
 
 @router.post("/api/pause", response_model=OkOut, dependencies=[Depends(require_token)],
@@ -251,38 +218,9 @@ async def post_resume(request: Request) -> Any:
     return {"ok": True, "paused": False}
 
 
-@router.post("/api/background", response_model=BackgroundOut,
-             dependencies=[Depends(require_token)], responses=_ERRORS, tags=["control"])
-async def post_background(request: Request) -> Any:
-    """Capture the empty scene (about one second of frames) and persist it."""
-    try:
-        return await _controller(request).capture_background()
-    except ControlError as exc:
-        return control_error(exc)
-
-
-@router.post("/api/recording/start", response_model=RecordingOut,
-             dependencies=[Depends(require_token)], responses=_ERRORS, tags=["control"])
-async def post_recording_start(request: Request,
-                               body: RecordingIn | None = None) -> Any:
-    """Record every frame to ``<state dir>/recordings/<name>`` (contracts.md format)."""
-    try:
-        return await _controller(request).start_recording(body.name if body else None)
-    except ControlError as exc:
-        return control_error(exc)
-
-
-@router.post("/api/recording/stop", response_model=RecordingOut,
-             dependencies=[Depends(require_token)], responses=_ERRORS, tags=["control"])
-async def post_recording_stop(request: Request) -> Any:
-    try:
-        return await _controller(request).stop_recording()
-    except ControlError as exc:
-        return control_error(exc)
-
-
 @router.get("/metrics", tags=["read"], response_class=Response,
-            responses={200: {"content": {"text/plain": {}}}})
+            responses={200: {"description": "Prometheus text exposition format",
+                             "content": {"text/plain": {"schema": {"type": "string"}}}}})
 async def get_metrics(request: Request) -> Response:
     """Prometheus text format."""
     metrics = _service(request).metrics

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import hmac
+from typing import Annotated
 
-from fastapi import HTTPException, Request
+from fastapi import Depends, HTTPException, Request
+from fastapi.security import HTTPAuthorizationCredentials, HTTPBearer
 
 from app.config import Settings
 
@@ -19,7 +21,13 @@ def token_ok(settings: Settings, header: str | None) -> bool:
     return hmac.compare_digest(given, settings.auth_token.get_secret_value().encode())
 
 
-def require_token(request: Request) -> None:
+bearer = HTTPBearer(auto_error=False, description="the server's auth_token (only when set)")
+"""Declares the scheme in the OpenAPI (the docs page's Authorize button); checked below."""
+
+
+def require_token(request: Request,
+                  _declared: Annotated[HTTPAuthorizationCredentials | None,
+                                       Depends(bearer)]) -> None:
     """FastAPI dependency: 401 with a message saying what to send."""
     settings: Settings = request.app.state.service.settings
     header = request.headers.get("authorization")

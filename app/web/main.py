@@ -20,12 +20,18 @@ from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
 from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
+from fastapi_offline import FastAPIOffline
 from starlette.exceptions import HTTPException as StarletteHTTPException
 from starlette.routing import Match
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from app import __version__
 from app.config import Settings
+from app.jobs.background import background_kind
+from app.jobs.manager import JobManager
+from app.jobs.model import Job
+from app.recordings.library import RecordingLibrary
+from app.recordings.recorder import recording_kind
 from app.service.acquisition import Acquisition, Backoff
 from app.service.control import Controller
 from app.service.hub import Hub
@@ -34,6 +40,8 @@ from app.service.snapshot import Mode
 from app.service.sources import FrameSource
 from app.service.state_store import StateStore
 from app.web import serialize
+from app.web.errors import error_response
+from app.web.openapi import install_openapi
 from app.web.ws import ADMISSION_BURST, ADMISSION_RATE_HZ, RateLimit
 from tracking.geometry import Rig
 
@@ -41,6 +49,11 @@ log = logging.getLogger(__name__)
 
 MAX_BODY_BYTES = 64 * 1024
 """Request bodies are small JSON documents; larger ones get 413."""
+API_DESCRIPTION = (
+    "Position of a target seen by two VL53L7CX time-of-flight sensors. Writes need "
+    "`Authorization: Bearer <token>` when `auth_token` is set. Coordinates in mm, per "
+    "contracts.md. Long work (background capture, recording) runs as jobs: `202 Accepted` "
+    "with `Location: /api/jobs/{id}`. Every error body is an `ErrorBody`.")
 
 
 def static_dir() -> Path:
@@ -75,6 +88,13 @@ class Service:
                                        metrics=self.metrics, pipeline_factory=factory,
                                        background=background, backoff=backoff)
         self.controller = Controller(self.acquisition, self.store)
+        self.jobs = JobManager()
+        self.recordings = RecordingLibrary(self.store,
+                                           int(settings.recordings_max_mb * 1_000_000))
+        self.jobs.register(background_kind(self.acquisition, self.store))
+        self.jobs.register(recording_kind(self.acquisition, self.recordings))
+        self.jobs.listeners.append(self._publish_job)
+        self.controller.jobs = self.jobs
         self.scene3d: Any = None
         self.ws_clients = 0
         self.ws_admission = RateLimit(ADMISSION_RATE_HZ, ADMISSION_BURST)
@@ -96,6 +116,14 @@ class Service:
 
     def uptime_s(self) -> float:
         return time.monotonic() - self.started_s
+
+    def _publish_job(self, job: Job) -> None:
+        """Every change of a job goes to the WebSocket clients as a ``job`` message."""
+        self.hub.publish_event(f"job:{job.id}", job_message(job))
+
+    def active_job_messages(self) -> list[str]:
+        """``job`` messages for the jobs still running (sent to a client as it connects)."""
+        return [job_message(j) for j in self.jobs.jobs() if not j.terminal]
 
     def hello(self) -> dict[str, Any]:
         acq = self.acquisition
@@ -131,12 +159,17 @@ class Service:
         log.info("3D scene on port %s", scene.port)
 
     async def stop(self) -> None:
-        await self.controller.close()
+        await self.jobs.close()  # recordings closed, captures cancelled: nothing half-done
         await self.acquisition.stop()
         if self.scene3d is not None:
             with contextlib.suppress(Exception):
                 await asyncio.to_thread(self.scene3d.stop)
             self.scene3d = None
+
+
+def job_message(job: Job) -> str:
+    """The WebSocket ``job`` message: the job object (``JobOut``) with ``type: job``."""
+    return serialize.dumps({"type": "job", **job.to_dict()}).decode()
 
 
 def _load_background(store: StateStore, resolution: int) -> Any:
@@ -196,12 +229,6 @@ class _TooLarge(Exception):
     pass
 
 
-def _error_kind(status: int) -> str:
-    return {400: "bad_request", 401: "unauthorized", 403: "forbidden", 404: "not_found",
-            405: "method_not_allowed", 409: "conflict", 413: "too_large", 422: "invalid",
-            503: "unavailable"}.get(status, "error")
-
-
 def _allowed_methods(request: Request) -> list[str]:
     """Every method any route serves on this path (Starlette names only the first route's)."""
     methods: set[str] = set()
@@ -228,16 +255,21 @@ def _install_error_handlers(app: FastAPI) -> None:
             headers["Allow"] = ", ".join(allowed)
             detail = (f"{request.method} is not allowed on {request.url.path}; use "
                       f"{' or '.join(allowed)}")
-        return JSONResponse({"error": _error_kind(exc.status_code), "detail": detail},
-                            status_code=exc.status_code, headers=headers or None)
+        return error_response(exc.status_code, detail, headers=headers or None)
 
     @app.exception_handler(RequestValidationError)
     async def invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
         fields = {".".join(str(p) for p in e["loc"] if p != "body") or "body": e["msg"]
                   for e in exc.errors()}
         detail = "; ".join(f"{k}: {v}" for k, v in fields.items())
-        return JSONResponse({"error": "invalid", "detail": detail, "fields": fields},
-                            status_code=422)
+        return error_response(422, detail, fields=fields)
+
+    @app.exception_handler(Exception)
+    async def crashed(request: Request, exc: Exception) -> JSONResponse:
+        """A bug answers in the same error shape (and is logged), never as bare text."""
+        log.error("%s %s failed", request.method, request.url.path, exc_info=exc)
+        return error_response(500, f"internal error ({type(exc).__name__}); the server log "
+                              "has the details")
 
 
 def create_app(settings: Settings, mode: Mode = "sim", *,
@@ -265,16 +297,22 @@ def create_app(settings: Settings, mode: Mode = "sim", *,
         finally:
             await service.stop()
 
-    app = FastAPI(title="tof-tracker", version=__version__, lifespan=lifespan,
-                  description="Position of a target seen by two VL53L7CX time-of-flight "
-                  "sensors. Writes need `Authorization: Bearer <token>` when `auth_token` is "
-                  "set. Coordinates in mm, per contracts.md.")
+    # FastAPIOffline: /docs (Swagger UI) and /redoc from files the fastapi-offline package
+    # ships, so the API docs work on a LAN without internet (no CDN)
+    app = FastAPIOffline(title="tof-tracker", version=__version__, lifespan=lifespan,
+                         description=API_DESCRIPTION,
+                         swagger_ui_parameters={"validatorUrl": None})
     app.state.service = service
     _install_error_handlers(app)
+    install_openapi(app)
+    from app.jobs.routes import router as jobs_router
+    from app.recordings.routes import router as recordings_router
     from app.web.api import router as api_router
     from app.web.ws import router as ws_router
 
     app.include_router(api_router)
+    app.include_router(jobs_router)
+    app.include_router(recordings_router)
     app.include_router(ws_router)
     root = static_dir()
 

@@ -1,4 +1,5 @@
-"""``WS /ws``: a ``hello``, then ``frame`` messages at up to the chip rate.
+"""``WS /ws``: a ``hello``, then ``frame`` messages at up to the chip rate, and ``job``
+messages whenever a job changes (app/jobs).
 
 Each client has a one-item slot in the hub (newest wins), its own sender task and its own
 receiver task, so a client that never reads only loses frames: it cannot grow memory or
@@ -124,10 +125,12 @@ async def ws_endpoint(websocket: WebSocket) -> None:
         return
     svc.ws_clients += 1
     svc.metrics.ws_clients.set(svc.ws_clients)
-    sub = svc.hub.subscribe()
+    sub = svc.hub.subscribe(events=True)
     client = _Client()
     try:
         await websocket.send_text(serialize.dumps(svc.hello()).decode())
+        for text in svc.active_job_messages():  # a page opened mid-job shows it at once
+            await websocket.send_text(text)
         sender = asyncio.create_task(_send_loop(websocket, svc, sub, client))
         try:
             code, reason = await _receive_loop(websocket, client)
@@ -156,7 +159,12 @@ async def _send_loop(websocket: WebSocket, svc: Any, sub: Any, client: _Client) 
     send, messages, observe = websocket.send, svc.messages, svc.metrics.latency.observe
     monotonic = time.monotonic
     while True:
-        snap = await sub.next()
+        await sub.wait()
+        for event in sub.take_events():  # job changes: rare, small, never rate-limited
+            await send({"type": "websocket.send", "text": event})
+        snap = sub.poll()
+        if snap is None:
+            continue
         if client.max_hz:
             wait_s = last_sent_s + 1.0 / client.max_hz - monotonic()
             if wait_s > 0:

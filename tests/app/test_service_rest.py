@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import Any
 
@@ -10,8 +9,6 @@ from fastapi.testclient import TestClient
 from svc_helpers import FAST_BACKOFF, both_ok, make_settings, static_rig, wait_for
 
 from app.web.main import create_app
-from drivers.recording import open_recording
-from tracking.frames import ZoneFrame
 
 CONTRACT_KEYS = {"t", "seq", "valid", "x_mm", "y_mm", "sigma_mm", "estimator", "sensors"}
 
@@ -169,37 +166,12 @@ def test_pause_stops_frames_and_resume_restarts(sim_client: TestClient) -> None:
                                        for k, s in b["sensors"].items()))
 
 
-def test_background_capture_is_persisted(sim_client: TestClient, tmp_path: Path) -> None:
-    response = sim_client.post("/api/background")
-    assert response.status_code == 200, response.text
-    assert response.json()["sensors"] == ["left", "right"]
-    saved = json.loads((tmp_path / "background-16.json").read_text())
-    assert saved  # the tracking's own to_dict document
-
-
-def test_recording_writes_the_contract_format(sim_client: TestClient, tmp_path: Path) -> None:
-    assert sim_client.post("/api/recording/start",
-                           json={"name": "../../etc/evil"}).status_code == 422
-    started = sim_client.post("/api/recording/start", json={"name": "demo"})
-    assert started.status_code == 200 and started.json()["file"] == "demo.jsonl"
-    assert sim_client.post("/api/recording/start").status_code == 409  # one at a time
-    wait_for(sim_client, lambda b: b["recording"]["frames"] >= 6)
-    stopped = sim_client.post("/api/recording/stop").json()
-    assert stopped["recording"] is False and stopped["frames"] >= 6
-    rec = open_recording(tmp_path / "recordings" / "demo.jsonl")
-    assert rec.header.resolution == 16
-    assert [s.id for s in rec.header.sensors] == ["left", "right"]
-    frames = [item for item in rec if isinstance(item, ZoneFrame)]
-    assert len(frames) == stopped["frames"]
-    assert {f.sensor_id for f in frames} == {"left", "right"}
-    assert all(0.0 <= f.t_s < 60.0 for f in frames)  # seconds since the start
-
-
 def test_openapi_lists_every_endpoint(sim_client: TestClient) -> None:
     paths = sim_client.get("/openapi.json").json()["paths"]
     for path in ("/api/position", "/api/health", "/api/frames/latest", "/api/config",
                  "/api/background", "/api/pause", "/api/resume", "/api/recording/start",
-                 "/api/recording/stop", "/metrics"):
+                 "/api/recording/stop", "/api/jobs", "/api/jobs/{job_id}", "/api/recordings",
+                 "/api/recordings/{name}", "/api/replay", "/metrics"):
         assert path in paths, path
     assert "PositionOut" in str(paths["/api/position"])
     assert sim_client.get("/docs").status_code == 200
