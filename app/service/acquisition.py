@@ -299,6 +299,19 @@ class Acquisition:
             self._wake.set()
             self._signal_sensors()
 
+    def restart_sources(self) -> None:
+        """Open every source again, as after a config change (a replay seeked after its end)."""
+        self._config_gen += 1
+        self._wake.set()
+        self._signal_sensors()
+
+    async def reset_track(self) -> None:
+        """Forget the track and the trail (the replay jumped to another time)."""
+        self._trail.clear()
+        reset = getattr(self.pipeline, "reset", None)
+        if callable(reset):
+            await self._in_pipeline(reset)
+
     @property
     def background(self) -> Any:
         return getattr(self.pipeline, "background", None)

@@ -176,7 +176,9 @@ class ReplayTimeline:
 
     Frame at recording time ``t`` on lap ``n`` plays at
     ``start + (t - t0 + n * period) / speed`` on the monotonic clock, so the sensors stay in
-    step even though each reads the file on its own.
+    step even though each reads the file on its own. :meth:`seek` and :meth:`set_speed`
+    (the replay controls, from the event loop) move ``start`` under a lock and wake the
+    reading threads; a seek also makes each sensor's reader start again at the new place.
     """
 
     def __init__(self, path: Path, speed: float = 1.0, loop: bool = False,
@@ -206,37 +208,103 @@ class ReplayTimeline:
         self.frame_counts = counts
         self.lap = _Lap(t0_s=t_first,
                         period_s=t_last - t_first + 1.0 / max(1, int(self.header.ranging_hz)))
+        self._cond = threading.Condition()
         self.start_s = monotonic()
         self._last: tuple[float, int] = (t_first, 0)
+        self._seek_gen = 0
+        self._seek_t_s = t_first
+        self.ended: set[str] = set()
+        """Sensors whose frames ran out (no ``--loop``); a seek plays them again."""
+
+    @property
+    def duration_s(self) -> float:
+        """One pass over the recording, in recording seconds."""
+        return self.lap.period_s
+
+    @property
+    def position_s(self) -> float:
+        """Recording seconds (since its first frame) of the newest frame played."""
+        with self._cond:
+            return self._last[0] - self.lap.t0_s
 
     def frames(self, sensor_id: str) -> Iterator[ZoneFrame]:
-        """This sensor's frames in file order, forever when looping."""
-        lap = 0
+        """This sensor's frames in file order, forever when looping; a seek restarts it."""
         while True:
-            rec = self._open(self.path)
-            try:
-                for item in rec:
-                    if isinstance(item, ZoneFrame) and item.sensor_id == sensor_id:
-                        yield self._restamp(item, lap)
-            finally:
-                _close(rec)
-            if not self.loop:
-                return
-            lap += 1
+            with self._cond:
+                gen, skip_to_s = self._seek_gen, self._seek_t_s
+            lap = 0
+            restart = False
+            while not restart:
+                rec = self._open(self.path)
+                try:
+                    for item in rec:
+                        if not isinstance(item, ZoneFrame) or item.sensor_id != sensor_id:
+                            continue
+                        if lap == 0 and item.t_s < skip_to_s:
+                            continue
+                        frame = self._restamp(item, lap, gen)
+                        if frame is None:  # a seek: start again from its place
+                            restart = True
+                            break
+                        yield frame
+                finally:
+                    _close(rec)
+                if restart:
+                    break
+                if not self.loop:
+                    with self._cond:
+                        if gen == self._seek_gen:
+                            self.ended.add(sensor_id)
+                            return
+                    break  # a seek came as the file ended: play from its place
+                lap += 1
+                skip_to_s = -float("inf")
 
     def _offset_s(self, t_rec_s: float, lap: int) -> float:
         return (t_rec_s - self.lap.t0_s + lap * self.lap.period_s) / self.speed
 
     def rebase(self) -> None:
         """After a pause: the next frame plays now instead of rushing to catch up."""
-        self.start_s = self._monotonic() - self._offset_s(*self._last)
+        with self._cond:
+            self.start_s = self._monotonic() - self._offset_s(*self._last)
+            self._cond.notify_all()
 
-    def _restamp(self, frame: ZoneFrame, lap: int) -> ZoneFrame:
-        self._last = (frame.t_s, lap)
-        due = self.start_s + self._offset_s(frame.t_s, lap)
-        wait = due - self._monotonic()
-        if wait > 0:
-            time.sleep(wait)
+    def set_speed(self, speed: float) -> None:
+        """Play faster or slower from here on, without a jump in the recording's time."""
+        if not speed > 0:
+            raise ValueError(f"speed = {speed}: must be > 0")
+        with self._cond:
+            now = self._monotonic()
+            played_s = (now - self.start_s) * self.speed
+            self.speed = float(speed)
+            self.start_s = now - played_s / self.speed
+            self._cond.notify_all()
+
+    def seek(self, position_s: float) -> None:
+        """Play from ``position_s`` recording seconds (0 to ``duration_s``) on, now."""
+        if not 0 <= position_s <= self.duration_s:
+            raise ValueError(f"position_s = {position_s}: must be within 0-"
+                             f"{self.duration_s:.3f} s")
+        with self._cond:
+            target_s = self.lap.t0_s + position_s
+            self.ended.clear()
+            self._seek_gen += 1
+            self._seek_t_s = target_s
+            self._last = (target_s, 0)
+            self.start_s = self._monotonic() - self._offset_s(target_s, 0)
+            self._cond.notify_all()
+
+    def _restamp(self, frame: ZoneFrame, lap: int, gen: int) -> ZoneFrame | None:
+        """Wait until the frame is due and stamp it; None when a seek came meanwhile."""
+        with self._cond:
+            while True:
+                if gen != self._seek_gen:
+                    return None
+                wait_s = self.start_s + self._offset_s(frame.t_s, lap) - self._monotonic()
+                if wait_s <= 0:
+                    break
+                self._cond.wait(wait_s)
+            self._last = (frame.t_s, lap)
         return dataclasses.replace(frame, t_s=self._monotonic())
 
 
@@ -252,14 +320,15 @@ class ReplaySource:
     def __init__(self, sensor_id: str, timeline: ReplayTimeline) -> None:
         self.sensor_id = sensor_id
         self.bytes_per_frame: int | None = None
-        self._timeline = timeline
+        self.timeline = timeline
+        """Shared by every sensor of the replay; the replay controls act on it."""
         self._frames: Iterator[ZoneFrame] | None = None
 
     def open(self, resolution: int, ranging_hz: int) -> None:
         if self._frames is None:
-            self._frames = self._timeline.frames(self.sensor_id)
+            self._frames = self.timeline.frames(self.sensor_id)
         else:  # resumed after a pause: carry on from here, at the recording's pace
-            self._timeline.rebase()
+            self.timeline.rebase()
 
     def read(self) -> ZoneFrame:
         if self._frames is None:
@@ -267,6 +336,7 @@ class ReplaySource:
         try:
             return next(self._frames)
         except StopIteration:
+            self._frames = None  # opened again (after a seek), it plays from the seek
             raise ReplayFinished(f"sensor {self.sensor_id}: end of recording") from None
 
     def close(self) -> None:

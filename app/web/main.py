@@ -32,6 +32,7 @@ from app.jobs.manager import JobManager
 from app.jobs.model import Job
 from app.recordings.library import RecordingLibrary
 from app.recordings.recorder import recording_kind
+from app.replay.control import ReplayControl
 from app.service.acquisition import Acquisition, Backoff
 from app.service.control import Controller
 from app.service.hub import Hub
@@ -95,6 +96,7 @@ class Service:
         self.jobs.register(recording_kind(self.acquisition, self.recordings))
         self.jobs.listeners.append(self._publish_job)
         self.controller.jobs = self.jobs
+        self.replay = ReplayControl(self.acquisition, self.controller)
         self.scene3d: Any = None
         self.ws_clients = 0
         self.ws_admission = RateLimit(ADMISSION_RATE_HZ, ADMISSION_BURST)
@@ -307,12 +309,14 @@ def create_app(settings: Settings, mode: Mode = "sim", *,
     install_openapi(app)
     from app.jobs.routes import router as jobs_router
     from app.recordings.routes import router as recordings_router
+    from app.replay.routes import router as replay_router
     from app.web.api import router as api_router
     from app.web.ws import router as ws_router
 
     app.include_router(api_router)
     app.include_router(jobs_router)
     app.include_router(recordings_router)
+    app.include_router(replay_router)
     app.include_router(ws_router)
     root = static_dir()
 

@@ -1,0 +1,1 @@
+"""Replay controls for ``serve --replay``: pause, seek and speed while it plays."""
