@@ -21,7 +21,7 @@ router = APIRouter(tags=["recordings"])
 NAME_PATTERN = r"^[A-Za-z0-9][A-Za-z0-9._-]{0,99}$"
 NAME = Path(description="the recording's file name, as GET /api/recordings lists it",
             pattern=NAME_PATTERN)
-STOP_WAIT_S = 2.0
+STOP_WAIT_S = 1.0
 """A stop flushes and closes the file: well under this unless the disk hangs."""
 
 

@@ -60,6 +60,9 @@ class ReplayControl:
             message = (f"position_s = {position_s}: the recording lasts "
                        f"{timeline.duration_s:.3f} s")
             raise ControlError(message, status=422, fields={"position_s": message})
+        paused = patch.get("paused")
+        if paused and not self.acq.paused:  # pause first: a seek then stays where it went
+            await self.controller.pause()
         if speed is not None:
             timeline.set_speed(float(speed))
         if position_s is not None:
@@ -68,7 +71,6 @@ class ReplayControl:
             await self.acq.reset_track()
             if had_ended:
                 self.acq.restart_sources()
-        paused = patch.get("paused")
-        if paused is not None and paused != self.acq.paused:
-            await self.controller.set_paused(bool(paused))
+        if paused is False and self.acq.paused:
+            await self.controller.resume()
         return self.state()

@@ -9,35 +9,16 @@ import time
 from collections.abc import Iterator
 from pathlib import Path
 
-import numpy as np
 import pytest
 from fastapi.testclient import TestClient
+from service_support import replay_app, write_clock_recording
 from svc_helpers import FAST_BACKOFF, make_settings, wait_for
 
-from app.service.sources import ReplaySource, ReplayTimeline
-from app.web.main import create_app
-from drivers.recording import RecordingHeader, RecordingWriter
+from app.service.sources import ReplayTimeline
 from tracking.frames import ZoneFrame
-from tracking.geometry import SensorPose
 
 HZ = 10
 SECONDS = 6.0
-
-
-def write_clock_recording(path: Path, seconds: float = SECONDS, hz: int = HZ) -> Path:
-    """Two 4x4 sensors at ``hz``; zone 0 of frame at time t reads 1000 + 100 t mm."""
-    sensors = (SensorPose("left", 0.0, 0.0, 0.0, 45.0), SensorPose("right", 940.0, 0.0, 0.0,
-                                                                    135.0))
-    header = RecordingHeader(resolution=16, ranging_hz=hz, sensors=sensors)
-    with RecordingWriter(path, header) as writer:
-        for n in range(int(seconds * hz)):
-            t = n / hz
-            for pose in sensors:
-                distance = np.full(16, 800.0)
-                distance[0] = 1000.0 + 100.0 * t
-                writer.frame(ZoneFrame(pose.id, t, n, distance, np.full(16, 5, np.uint8),
-                                       np.ones(16, np.uint8)))
-    return path
 
 
 def recording_time(frame: ZoneFrame) -> float:
@@ -99,11 +80,8 @@ def test_speed_changes_the_pace_from_here_without_a_jump(tmp_path: Path) -> None
 @pytest.fixture
 def replay_client(tmp_path: Path) -> Iterator[TestClient]:
     path = write_clock_recording(tmp_path / "clock.jsonl")
-    timeline = ReplayTimeline(path)
     settings = make_settings(tmp_path, ranging_hz=HZ, integration_time_ms=10)
-    app = create_app(settings, "replay", rig=timeline.header.rig(),
-                     sources=lambda: {sid: ReplaySource(sid, timeline)
-                                      for sid in ("left", "right")}, backoff=FAST_BACKOFF)
+    app = replay_app(settings, path, backoff=FAST_BACKOFF)
     with TestClient(app) as client:
         wait_for(client, lambda b: all(s["state"] == "ok" for s in b["sensors"].values()))
         yield client
@@ -123,9 +101,13 @@ def test_seek_pause_and_speed_through_the_api(replay_client: TestClient) -> None
     sought = replay_client.put("/api/replay", json={"position_s": 4.0, "paused": True})
     assert sought.status_code == 200, sought.text
     assert sought.json()["paused"] is True
-    assert sought.json()["position_s"] == pytest.approx(4.0)  # where it will go on from
+    # paused at the new place: a reader that was mid-read may still take one more frame
+    # (0.1 s at 10 Hz), then the position stands still
     time.sleep(0.3)
-    assert replay_client.get("/api/replay").json()["position_s"] == pytest.approx(4.0)
+    held = replay_client.get("/api/replay").json()["position_s"]
+    assert 4.0 <= held <= 4.1 + 1e-9
+    time.sleep(0.3)
+    assert replay_client.get("/api/replay").json()["position_s"] == held
     resumed = replay_client.put("/api/replay", json={"paused": False}).json()
     assert resumed["paused"] is False
     wait_for(replay_client, lambda b: 4.0 <= recording_time_shown(replay_client) < 5.5,
@@ -149,7 +131,7 @@ def test_a_seek_after_the_end_plays_on(replay_client: TestClient) -> None:
     wait_for(replay_client, lambda b: all(s["state"] == "ok" for s in b["sensors"].values()))
     state = replay_client.get("/api/replay").json()
     assert state["ended"] is False and 1.0 <= state["position_s"] < 3.0
-    assert 1.0 <= recording_time_shown(replay_client) < 3.0
+    wait_for(replay_client, lambda b: 1.0 <= recording_time_shown(replay_client) < 3.0)
 
 
 def test_bad_replay_values_are_422_and_change_nothing(replay_client: TestClient) -> None:
