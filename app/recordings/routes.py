@@ -26,7 +26,7 @@ STOP_WAIT_S = 1.0
 
 
 class RecordingIn(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)  # false is not 0 s
     name: str | None = Field(None, max_length=100,
                              description="file name in the state dir's recordings/ "
                              "(.jsonl appended unless it ends in .jsonl or .jsonl.gz; "

@@ -29,7 +29,7 @@ class ReplayOut(BaseModel):
 class ReplayPatch(BaseModel):
     """Any of the three; omitted keys keep their value."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", strict=True)  # false is not 0 s
     paused: bool | None = None
     speed: float | None = Field(None, ge=MIN_SPEED, le=MAX_SPEED,
                                 description=f"{MIN_SPEED:g}-{MAX_SPEED:g} x the recorded pace")

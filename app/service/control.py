@@ -90,11 +90,11 @@ class Controller:
         Raises :class:`ControlError` (status 422, the fields named) and leaves the running
         configuration exactly as it was when anything is wrong.
         """
-        patch = {k: v for k, v in patch.items() if v is not None}  # null: keep the value
         unknown = sorted(k for k in patch if k not in Settings.model_fields)
-        if unknown:
-            raise ControlError(f"{unknown[0]}: unknown setting", status=422,
+        if unknown:  # even with a null value: a misspelt key is never silently ignored
+            raise ControlError(f"{unknown[0]!r}: unknown setting", status=422,
                                fields={k: "unknown setting" for k in unknown})
+        patch = {k: v for k, v in patch.items() if v is not None}  # null: keep the value
         fixed = sorted(k for k in patch if k not in LIVE_KEYS)
         if fixed:
             raise ControlError(

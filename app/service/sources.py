@@ -210,6 +210,7 @@ class ReplayTimeline:
                         period_s=t_last - t_first + 1.0 / max(1, int(self.header.ranging_hz)))
         self._cond = threading.Condition()
         self.start_s = monotonic()
+        self._started = False
         self._last: tuple[float, int] = (t_first, 0)
         self._seek_gen = 0
         self._seek_t_s = t_first
@@ -227,8 +228,16 @@ class ReplayTimeline:
         with self._cond:
             return self._last[0] - self.lap.t0_s
 
+    def start(self) -> None:
+        """The replay's clock starts with the first sensor that opens (not at loading)."""
+        with self._cond:
+            if not self._started:
+                self._started = True
+                self.start_s = self._monotonic() - self._offset_s(*self._last)
+
     def frames(self, sensor_id: str) -> Iterator[ZoneFrame]:
         """This sensor's frames in file order, forever when looping; a seek restarts it."""
+        self.start()
         while True:
             with self._cond:
                 gen, skip_to_s = self._seek_gen, self._seek_t_s
