@@ -3,6 +3,7 @@
 import { Live } from "./ws.js";
 import { Heatmap, drawLegend } from "./heatmap.js";
 import { FloorPlan } from "./floorplan.js";
+import { JobsView } from "./jobs.js";
 
 const $ = (id) => document.getElementById(id);
 const plan = new FloorPlan($("floorplan"));
@@ -48,10 +49,9 @@ $("pause").addEventListener("click", async () => {
   const data = await send("POST", paused ? "/api/resume" : "/api/pause");
   if (data) say(data.paused ? "paused" : "running");
 });
+const jobs = new JobsView($("jobs"), { token: () => tokenInput.value, say });
 $("background").addEventListener("click", async () => {
-  say("capturing the empty scene…");
-  const data = await send("POST", "/api/background");
-  if (data) say(`background captured for ${data.sensors.join(", ")} (${data.resolution} zones)`);
+  if (await jobs.start("/api/background")) say("capturing the empty scene: keep the frame empty");
 });
 
 function setBadge(mode) {
@@ -141,4 +141,4 @@ window.addEventListener("resize", () => {
   heatmaps.forEach((h) => h.draw());
 });
 const maxHz = Number(new URLSearchParams(location.search).get("max_hz")) || null;
-new Live("/ws", { onHello, onFrame, onState, maxHz }).connect();
+new Live("/ws", { onHello, onFrame, onState, onMessage: (m) => jobs.onMessage(m), maxHz }).connect();

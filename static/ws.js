@@ -1,11 +1,12 @@
 // WebSocket connection that reconnects by itself (exponential backoff, 0.5 s to 10 s).
 
 export class Live {
-  constructor(path, { onHello, onFrame, onState, maxHz = null } = {}) {
+  constructor(path, { onHello, onFrame, onState, onMessage, maxHz = null } = {}) {
     this.path = path;
     this.onHello = onHello || (() => {});
     this.onFrame = onFrame || (() => {});
     this.onState = onState || (() => {});
+    this.onMessage = onMessage || (() => {}); // every other type (job, ...)
     this.maxHz = maxHz;
     this.delayMs = 500;
     this.socket = null;
@@ -31,6 +32,7 @@ export class Live {
       try { msg = JSON.parse(event.data); } catch { return; }
       if (msg.type === "hello") this.onHello(msg);
       else if (msg.type === "frame") this.onFrame(msg);
+      else this.onMessage(msg);
     };
     socket.onclose = (event) => {
       this.socket = null;

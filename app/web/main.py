@@ -299,10 +299,11 @@ def create_app(settings: Settings, mode: Mode = "sim", *,
         finally:
             await service.stop()
 
-    # FastAPIOffline: /docs (Swagger UI) and /redoc from files the fastapi-offline package
-    # ships, so the API docs work on a LAN without internet (no CDN)
+    # FastAPIOffline: /docs (Swagger UI) from files the fastapi-offline package ships, so
+    # the API docs work on a LAN without internet. No /redoc: ReDoc's page still loads its
+    # logo from a CDN. No validator badge either (it would ask validator.swagger.io).
     app = FastAPIOffline(title="tof-tracker", version=__version__, lifespan=lifespan,
-                         description=API_DESCRIPTION,
+                         description=API_DESCRIPTION, redoc_url=None,
                          swagger_ui_parameters={"validatorUrl": None})
     app.state.service = service
     _install_error_handlers(app)
