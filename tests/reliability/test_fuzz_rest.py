@@ -90,13 +90,14 @@ def test_replay_controls_never_5xx_and_match_schema(case: Any, replay_url: str) 
     _check(case, replay_url)
 
 
-def test_schemathesis_run_with_the_stateful_phase_is_clean(base_url: str) -> None:
+def test_schemathesis_run_with_the_stateful_phase_is_clean(base_url: str,
+                                                           tmp_path: Path) -> None:
     """``schemathesis run`` with every phase (examples, coverage, fuzzing, stateful)."""
     env = {**os.environ, "TOF_TRACKER_AUTH_TOKEN": TOKEN}
     run = subprocess.run(
         [sys.executable, "-m", "schemathesis.cli", "--config-file", str(CONFIG_FILE), "run",
          f"{base_url}/openapi.json", "--no-color"],
-        env=env, capture_output=True, text=True, timeout=600, check=False)
+        env=env, cwd=tmp_path, capture_output=True, text=True, timeout=600, check=False)
     out = run.stdout + run.stderr
     assert run.returncode == 0, out[-6000:]
     stateful = re.search(r"Stateful \(in [^)]*\)\s+Scenarios:\s+(\d+)\s+API Links:\s+(\d+) "
