@@ -128,6 +128,9 @@ def recording_kind(acq: Acquisition, library: RecordingLibrary) -> JobKind:
             batch = list(queue)  # what arrived before the stop
             queue.clear()
             state.frames += await asyncio.to_thread(_write, writer, batch, rig.resolution)
+        except asyncio.CancelledError:
+            state.stopped_by = "cancelled"  # the frames written so far stay in the file
+            raise
         finally:
             with contextlib.suppress(ValueError):
                 acq.frame_listeners.remove(on_frame)

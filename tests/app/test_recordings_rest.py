@@ -131,6 +131,7 @@ def test_a_cancelled_recording_keeps_a_readable_file(sim_client: TestClient,
     cancelled = sim_client.delete(f"/api/jobs/{job['id']}").json()
     assert cancelled["state"] == "cancelled"
     assert cancelled["result"]["file"] == "cut.jsonl"
+    assert cancelled["result"]["stopped_by"] == "cancelled"
     frames = frames_in(tmp_path / "recordings" / "cut.jsonl")
     assert len(frames) == cancelled["result"]["frames"] >= 4
 
