@@ -29,6 +29,16 @@ def static_rig(settings: Settings, firmware: Any,
     return sim_rig(settings, firmware, scene=Scene.paper_rig(target_xy_mm=target_xy_mm))
 
 
+def sim_app(tmp_path: Any, firmware: Any,
+            target_xy_mm: tuple[float, float] | None = (470.0, 500.0), **settings: Any) -> Any:
+    """The service on the still-target (or empty) simulated rig, state in ``tmp_path``."""
+    from app.web.main import create_app
+
+    config = make_settings(tmp_path, **settings)
+    rig = static_rig(config, firmware, target_xy_mm=target_xy_mm)
+    return create_app(config, "sim", sources=lambda: rig.sources, backoff=FAST_BACKOFF)
+
+
 def wait_for(client: TestClient, predicate: Callable[[Any], bool], path: str = "/api/health",
              timeout_s: float = 15.0) -> Any:
     """Poll ``path`` until ``predicate(json)`` holds; fail with the last body otherwise."""

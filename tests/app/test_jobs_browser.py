@@ -8,10 +8,8 @@ from pathlib import Path
 from typing import Any
 
 import pytest
-from svc_helpers import FAST_BACKOFF, live_server, make_settings, static_rig
+from svc_helpers import live_server, sim_app
 from test_service_browser import CHROMIUM_ARGS
-
-from app.web.main import create_app
 
 LOCAL_PREFIX = "http://127.0.0.1:"
 
@@ -19,9 +17,7 @@ LOCAL_PREFIX = "http://127.0.0.1:"
 @pytest.fixture
 def served_slow(tmp_path: Path, firmware: Any) -> Iterator[str]:
     """The service on an empty simulated frame at 5 Hz: a capture takes 5 pairs, 1 s."""
-    settings = make_settings(tmp_path, ranging_hz=5, integration_time_ms=10)
-    rig = static_rig(settings, firmware, target_xy_mm=None)
-    app = create_app(settings, "sim", sources=lambda: rig.sources, backoff=FAST_BACKOFF)
+    app = sim_app(tmp_path, firmware, target_xy_mm=None, ranging_hz=5, integration_time_ms=10)
     with live_server(app) as url:
         yield url
 

@@ -12,9 +12,7 @@ from typing import Any
 import httpx
 import pytest
 from fastapi.testclient import TestClient
-from svc_helpers import FAST_BACKOFF, both_ok, live_server, make_settings, static_rig, wait_for
-
-from app.web.main import create_app
+from svc_helpers import both_ok, live_server, sim_app, wait_for
 
 TERMINAL = {"done", "failed", "cancelled"}
 
@@ -35,9 +33,7 @@ def follow(client: Any, location: str, timeout_s: float = 20.0) -> list[dict[str
 @pytest.fixture
 def slow_client(tmp_path: Path, firmware: Any) -> Iterator[TestClient]:
     """The service ranging at 2 Hz: a background capture (5 pairs) then takes 2.5 s."""
-    settings = make_settings(tmp_path, ranging_hz=2, integration_time_ms=10)
-    rig = static_rig(settings, firmware, target_xy_mm=None)
-    app = create_app(settings, "sim", sources=lambda: rig.sources, backoff=FAST_BACKOFF)
+    app = sim_app(tmp_path, firmware, target_xy_mm=None, ranging_hz=2, integration_time_ms=10)
     with TestClient(app) as client:
         wait_for(client, lambda b: all(s["state"] == "ok" for s in b["sensors"].values()))
         yield client
@@ -137,9 +133,7 @@ def test_a_page_that_connects_mid_job_sees_it_at_once(slow_client: TestClient) -
 
 
 def test_a_job_survives_the_client_that_started_it(tmp_path: Path, firmware: Any) -> None:
-    settings = make_settings(tmp_path)
-    rig = static_rig(settings, firmware, target_xy_mm=None)
-    app = create_app(settings, "sim", sources=lambda: rig.sources, backoff=FAST_BACKOFF)
+    app = sim_app(tmp_path, firmware, target_xy_mm=None)
     with live_server(app) as url:
         with httpx.Client(base_url=url, timeout=10) as client:
             wait_for(client, both_ok)

@@ -10,9 +10,8 @@ from typing import Any
 
 import pytest
 from fastapi.testclient import TestClient
-from svc_helpers import FAST_BACKOFF, both_ok, make_settings, static_rig, wait_for
+from svc_helpers import both_ok, sim_app, wait_for
 
-from app.web.main import create_app
 from drivers.recording import open_recording
 from tracking.frames import ZoneFrame
 
@@ -30,10 +29,7 @@ def until_done(client: TestClient, job_id: str, timeout_s: float = 20.0) -> dict
 @pytest.fixture
 def budget_client(tmp_path: Path, firmware: Any) -> Iterator[TestClient]:
     """A service whose recordings may use 20 kB: about 25 frames of two 4x4 sensors."""
-    settings = make_settings(tmp_path, recordings_max_mb=0.02)
-    rig = static_rig(settings, firmware)
-    app = create_app(settings, "sim", sources=lambda: rig.sources, backoff=FAST_BACKOFF)
-    with TestClient(app) as client:
+    with TestClient(sim_app(tmp_path, firmware, recordings_max_mb=0.02)) as client:
         wait_for(client, both_ok)
         yield client
 
@@ -137,9 +133,7 @@ def test_a_cancelled_recording_keeps_a_readable_file(sim_client: TestClient,
 
 
 def test_shutdown_ends_a_recording_cleanly(tmp_path: Path, firmware: Any) -> None:
-    settings = make_settings(tmp_path)
-    rig = static_rig(settings, firmware)
-    app = create_app(settings, "sim", sources=lambda: rig.sources, backoff=FAST_BACKOFF)
+    app = sim_app(tmp_path, firmware)
     with TestClient(app) as client:
         wait_for(client, both_ok)
         client.post("/api/recording/start", json={"name": "left-running"})
