@@ -15,7 +15,7 @@ from __future__ import annotations
 import asyncio
 import collections
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 from app.service.snapshot import Snapshot
 
@@ -55,8 +55,10 @@ class Subscription:
             self._events.popitem(last=False)
         self._ready.set()
 
-    def take_events(self) -> list[str]:
+    def take_events(self) -> Sequence[str]:
         """Every pending event message, oldest first, without waiting."""
+        if not self._events:  # the common case, once per frame per client: no allocation
+            return ()
         texts = list(self._events.values())
         self._events.clear()
         if self._pending is None:
