@@ -75,3 +75,17 @@ def test_job_answers_link_to_the_job_and_recordings_to_their_files(
         for response in op["responses"].values():
             for link in response.get("links", {}).values():
                 assert link["operationId"] in ids, link
+
+
+def test_a_bug_answers_500_in_the_error_shape(tmp_path: Any, firmware: Any) -> None:
+    from svc_helpers import both_ok, sim_app, wait_for
+
+    app = sim_app(tmp_path, firmware)
+    with TestClient(app, raise_server_exceptions=False) as client:
+        wait_for(client, both_ok)
+        service = app.state.service
+        service.uptime_s = lambda: 1 / 0  # a bug in the health route (only it reads this)
+        response = client.get("/api/health")
+    assert response.status_code == 500
+    assert response.json() == {"error": "internal", "detail": "internal error "
+                               "(ZeroDivisionError); the server log has the details"}
