@@ -5,6 +5,7 @@ import { Heatmap, drawLegend } from "./heatmap.js";
 import { FloorPlan } from "./floorplan.js";
 import { ZoneEditor } from "./zones.js";
 import { HistoryView } from "./history.js";
+import { JobsView } from "./jobs.js";
 
 const $ = (id) => document.getElementById(id);
 const plan = new FloorPlan($("floorplan"));
@@ -54,10 +55,9 @@ $("pause").addEventListener("click", async () => {
   const data = await send("POST", paused ? "/api/resume" : "/api/pause");
   if (data) say(data.paused ? "paused" : "running");
 });
+const jobs = new JobsView($("jobs"), { token: () => tokenInput.value, say });
 $("background").addEventListener("click", async () => {
-  say("capturing the empty scene…");
-  const data = await send("POST", "/api/background");
-  if (data) say(`background captured for ${data.sensors.join(", ")} (${data.resolution} zones)`);
+  if (await jobs.start("/api/background")) say("capturing the empty scene: keep the frame empty");
 });
 
 function setBadge(mode) {
@@ -150,6 +150,7 @@ window.addEventListener("resize", () => {
 });
 const maxHz = Number(new URLSearchParams(location.search).get("max_hz")) || null;
 function onMessage(msg) {
+  jobs.onMessage(msg);
   zones.onMessage(msg);
   if (msg.type === "zone") history.onZoneEvent();
 }

@@ -5,8 +5,8 @@ export class Live {
     this.path = path;
     this.onHello = onHello || (() => {});
     this.onFrame = onFrame || (() => {});
-    this.onMessage = onMessage || (() => {}); // every other type ("zone", "zones", ...)
     this.onState = onState || (() => {});
+    this.onMessage = onMessage || (() => {}); // every other type (job, zone, zones, ...)
     this.maxHz = maxHz;
     this.delayMs = 500;
     this.socket = null;

@@ -302,14 +302,39 @@ class Acquisition:
             self._wake.set()
             self._signal_sensors()
 
+    def restart_sources(self) -> None:
+        """Open every source again, as after a config change (a replay seeked after its end)."""
+        self._config_gen += 1
+        self._wake.set()
+        self._signal_sensors()
+
+    async def reset_track(self) -> None:
+        """Forget the track and the trail (the replay jumped to another time)."""
+        self._trail.clear()
+        reset = getattr(self.pipeline, "reset", None)
+        if callable(reset):
+            await self._in_pipeline(reset)
+
     @property
     def background(self) -> Any:
         return getattr(self.pipeline, "background", None)
 
+    def background_pairs(self) -> int:
+        """Frame pairs a background capture collects: about a second, at least five."""
+        return max(5, self.settings.ranging_hz)
+
     async def capture_background(self, pairs: int | None = None,
-                                 timeout_s: float = 10.0) -> Any:
-        """Collect ``pairs`` fresh frame pairs of the empty scene and learn them."""
-        wanted = pairs or max(5, self.settings.ranging_hz)
+                                 timeout_s: float | None = None,
+                                 on_pair: Callable[[int, int], None] | None = None) -> Any:
+        """Collect ``pairs`` fresh frame pairs of the empty scene and learn them.
+
+        ``on_pair(n, wanted)`` is called after each pair (a job's progress). The timeout,
+        by default 10 s or three times the capture at the current rate, raises
+        ``TimeoutError`` when the sensors deliver too few frames.
+        """
+        wanted = pairs or self.background_pairs()
+        if timeout_s is None:
+            timeout_s = max(10.0, 3.0 * wanted / self.settings.ranging_hz)
         collected: list[dict[str, ZoneFrame]] = []
         sub = self.hub.subscribe()
         try:
@@ -321,6 +346,8 @@ class Acquisition:
                     if snap.seq != last_seq and frames:
                         collected.append(frames)
                         last_seq = snap.seq
+                        if on_pair is not None:
+                            on_pair(len(collected), wanted)
         finally:
             self.hub.unsubscribe(sub)
         await self._in_pipeline(self.pipeline.capture_background, collected)

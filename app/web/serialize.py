@@ -131,8 +131,8 @@ def zone_full(state: ZoneState, config: Any) -> dict[str, Any]:
     }
 
 
-def zone_messages(update: Any, config_of: Any) -> list[str]:
-    """Encoded ``zone`` messages for one zone update: one per zone whose state changed.
+def zone_messages(update: Any, config_of: Any) -> list[tuple[str, str]]:
+    """(zone id, encoded ``zone`` message) for one zone update, per zone that changed.
 
     contracts.md's keys (``id``, ``occupied``, ``t``, ``reason``) plus the state, the zone's
     name and kind, its tracks and the event (``entered`` ... ``cleared``, or null when only
@@ -145,20 +145,21 @@ def zone_messages(update: Any, config_of: Any) -> list[str]:
     for state in update.changed:
         config = config_of(state.zone_id)
         event = last_event.get(state.zone_id)
-        out.append(dumps({
+        out.append((state.zone_id, dumps({
             "type": "zone", "id": state.zone_id, "occupied": state.occupied,
             "t": round(update.t_s, 3), "reason": state.reason, "state": state.state,
             "name": config.label if config is not None else state.zone_id,
             "kind": state.kind, "tracks": list(state.tracks), "held": list(state.held),
             "event": None if event is None else event.kind,
             "track": None if event is None else event.track,
-            "cause": None if event is None else event.cause}).decode())
+            "cause": None if event is None else event.cause}).decode()))
     for zone_id in update.removed:
         event = last_event.get(zone_id)
-        out.append(dumps({"type": "zone", "id": zone_id, "occupied": False,
-                          "t": round(update.t_s, 3), "reason": "the zone was removed",
-                          "state": "empty", "removed": True,
-                          "event": None if event is None else event.kind}).decode())
+        out.append((zone_id, dumps({"type": "zone", "id": zone_id, "occupied": False,
+                                    "t": round(update.t_s, 3),
+                                    "reason": "the zone was removed", "state": "empty",
+                                    "removed": True,
+                                    "event": None if event is None else event.kind}).decode()))
     return out
 
 

@@ -1,5 +1,5 @@
-"""``WS /ws``: a ``hello``, then ``frame`` messages at up to the chip rate, and ``zone``
-messages whenever a zone changes state.
+"""``WS /ws``: a ``hello``, then ``frame`` messages at up to the chip rate, ``job`` messages
+whenever a job changes (app/jobs) and ``zone`` messages whenever a zone does (app/zones).
 
 Each client has a one-item slot in the hub (newest wins), its own sender task and its own
 receiver task, so a client that never reads only loses frames: it cannot grow memory or
@@ -125,10 +125,12 @@ async def ws_endpoint(websocket: WebSocket) -> None:
         return
     svc.ws_clients += 1
     svc.metrics.ws_clients.set(svc.ws_clients)
-    sub = svc.hub.subscribe()
+    sub = svc.hub.subscribe(events=True)
     client = _Client()
     try:
         await websocket.send_text(serialize.dumps(svc.hello()).decode())
+        for text in svc.active_job_messages():  # a page opened mid-job shows it at once
+            await websocket.send_text(text)
         sender = asyncio.create_task(_send_loop(websocket, svc, sub, client))
         try:
             code, reason = await _receive_loop(websocket, client)
@@ -158,8 +160,8 @@ async def _send_loop(websocket: WebSocket, svc: Any, sub: Any, client: _Client) 
     monotonic = time.monotonic
     while True:
         await sub.wait()
-        for event_text in sub.take_messages():  # zone changes etc.: never rate-limited
-            await send({"type": "websocket.send", "text": event_text})
+        for event in sub.take_events():  # job and zone changes: rare, never rate-limited
+            await send({"type": "websocket.send", "text": event})
         snap = sub.poll()
         if snap is None:
             continue

@@ -1,23 +1,21 @@
 """``[[zones]]``: the zone model the config file, the environment and ``PUT /api/zones`` share.
 
-Every message names the zone by its id (and its place in the list), the field and what to
-do, because a user who drew six zones must not have to count to find the bad one.
+Problems are reported per field; the config file's messages (``app.config_problems``) and
+the API's 422 name a zone by its id (``zones[sofa].points_mm``), because a user who drew six
+zones must not have to count to find the bad one.
 """
 
 from __future__ import annotations
 
 import re
 from collections.abc import Sequence
-from typing import Any, Literal
+from typing import Literal
 
 from pydantic import (
     BaseModel,
     ConfigDict,
     Field,
-    ModelWrapValidatorHandler,
-    ValidationError,
     field_validator,
-    model_validator,
 )
 
 from tracking.geometry import Rig
@@ -33,17 +31,6 @@ from tracking.zones import (
 
 ZONE_ID = re.compile(r"^[A-Za-z0-9_-]{1,32}$")
 MAX_ZONES = 64
-
-
-def _problems(exc: ValidationError) -> list[str]:
-    out = []
-    for err in exc.errors():
-        field = ".".join(str(p) for p in err["loc"])
-        msg = err["msg"].removeprefix("Value error, ")
-        value = err.get("input")
-        shown = "" if isinstance(value, dict | list) or not field else f" = {value!r}"
-        out.append(f"{field}{shown}: {msg}" if field else msg)
-    return out
 
 
 class ZoneConfig(BaseModel):
@@ -64,27 +51,19 @@ class ZoneConfig(BaseModel):
     hold_s: float = Field(DEFAULT_HOLD_S, ge=0, le=86_400,
                           description="a track lost inside keeps the zone occupied this long")
 
-    @model_validator(mode="wrap")
-    @classmethod
-    def _name_the_zone(cls, data: Any, handler: ModelWrapValidatorHandler[ZoneConfig]
-                       ) -> ZoneConfig:
-        """Re-raise any problem with the zone's id in front, so the message names it."""
-        try:
-            zone = handler(data)
-        except ValidationError as exc:
-            zid = data.get("id") if isinstance(data, dict) else getattr(data, "id", None)
-            who = f"zone {zid!r}" if isinstance(zid, str) and zid else "zone without an id"
-            raise ValueError(f"{who}: " + "; ".join(_problems(exc))) from None
-        problem = polygon_problem(zone.points_mm)
-        if problem:
-            raise ValueError(f"zone {zone.id!r}: points_mm {problem}")
-        return zone
-
     @field_validator("id")
     @classmethod
     def _id_is_simple(cls, value: str) -> str:
         if not ZONE_ID.match(value):
             raise ValueError("must be 1-32 letters, digits, '-' or '_'")
+        return value
+
+    @field_validator("points_mm")
+    @classmethod
+    def _simple_polygon(cls, value: list[tuple[float, float]]) -> list[tuple[float, float]]:
+        problem = polygon_problem(value)
+        if problem:
+            raise ValueError(problem)
         return value
 
     @property
@@ -109,13 +88,13 @@ def zones_problem(zones: Sequence[ZoneConfig], rig: Rig) -> tuple[str, str] | No
     seen: dict[str, int] = {}
     for i, zone in enumerate(zones):
         if zone.id in seen:
-            return (f"zones.{i}.id", f"zone {zone.id!r}: id used by zones {seen[zone.id]} and "
-                    f"{i} (counting from 0); each zone needs its own id")
+            return (f"zones.{i}.id", f"zones[{zone.id}].id: used by zones #{seen[zone.id] + 1} "
+                    f"and #{i + 1}; each zone needs its own id")
         seen[zone.id] = i
     for i, zone in enumerate(zones):
         if not visible_to_rig(zone.points_mm, rig):
             return (f"zones.{i}.points_mm",
-                    f"zone {zone.id!r}: entirely outside what the sensors can see (each "
-                    f"sensor's 60° field of view out to {MAX_RANGE_MM / 1000:g} m); move it "
-                    "in front of the sensors")
+                    f"zones[{zone.id}].points_mm: entirely outside what the sensors can see "
+                    f"(each sensor's 60° field of view out to {MAX_RANGE_MM / 1000:g} m); "
+                    "move it in front of the sensors")
     return None

@@ -49,19 +49,21 @@ def test_zones_and_history_load_with_their_defaults(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize(("zones", "message"), [
     ('[[zones]]\nid = "sofa"\nkind = "presence"\npoints_mm = [[0, 0], [100, 0]]',
-     "zones.0: zone 'sofa': points_mm has 2 points; a zone needs at least 3 corners"),
+     "zones[sofa].points_mm: has 2 points; a zone needs at least 3 corners"),
     ('[[zones]]\nid = "bow"\nkind = "presence"\n'
      'points_mm = [[0, 0], [300, 300], [300, 0], [0, 300]]',
-     "zone 'bow': points_mm edges 1 and 3 cross"),
+     "zones[bow].points_mm: edges 1 and 3 cross"),
     ('[[zones]]\nid = "shed"\nkind = "presence"\n'
      'points_mm = [[5000, 5000], [5200, 5000], [5200, 5200]]',
-     "zone 'shed': entirely outside what the sensors can see"),
+     "zones[shed].points_mm: entirely outside what the sensors can see"),
     ('[[zones]]\nid = "a"\nkind = "presence"\npoints_mm = [[0, 0], [300, 0], [0, 300]]\n'
      '[[zones]]\nid = "a"\nkind = "exclusion"\npoints_mm = [[0, 0], [200, 0], [0, 200]]',
-     "zone 'a': id used by zones 0 and 1"),
+     "zones[a].id: used by zones #1 and #2; each zone needs its own id"),
     ('[[zones]]\nid = "x"\nkind = "presence"\npoints_mm = [[0, 0], [300, 0], [0, 300]]\n'
-     'hold_s = -1', "zone 'x': hold_s = -1: Input should be greater than or equal to 0"),
-    ('[history]\nrate_hz = 100', "history.rate_hz = 100: Input should be less than or equal"),
+     'hold_s = -1', "zones[x].hold_s = -1: must be greater than or equal to 0"),
+    ('[[zones]]\nid = "k"\nkind = "room"\npoints_mm = [[0, 0], [300, 0], [0, 300]]',
+     "zones[k].kind = 'room': must be 'presence', 'entry' or 'exclusion'"),
+    ('[history]\nrate_hz = 100', "history.rate_hz = 100: must be less than or equal"),
 ])
 def test_bad_zones_are_one_clear_line_naming_the_zone(tmp_path: Path, zones: str,
                                                       message: str) -> None:
@@ -78,7 +80,8 @@ def test_config_check_exits_non_zero_with_the_zone_named(tmp_path: Path) -> None
                          capture_output=True, text=True, cwd=tmp_path, timeout=60)
     assert run.returncode != 0
     lines = run.stderr.strip().splitlines()
-    assert len(lines) == 1 and "zone 'sofa'" in lines[0] and "Traceback" not in run.stderr
+    assert len(lines) == 1 and "zones[sofa].points_mm" in lines[0]
+    assert "Traceback" not in run.stderr
     ok = subprocess.run([sys.executable, "-m", "app", "config", "check",
                          str(write(tmp_path, GOOD))], capture_output=True, text=True,
                         cwd=tmp_path, timeout=60)

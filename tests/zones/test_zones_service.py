@@ -82,17 +82,21 @@ def test_put_needs_the_token_when_one_is_set(tmp_path: Path, firmware: Any) -> N
 
 
 BAD = [
-    ({"zones": [zone("sofa", [[0, 0], [100, 0]])]}, "zones.0", "zone 'sofa': points_mm has 2"),
+    ({"zones": [zone("sofa", [[0, 0], [100, 0]])]}, "zones.0.points_mm",
+     "zones[sofa].points_mm: has 2 points; a zone needs at least 3 corners"),
     ({"zones": [zone("ok", MIDDLE), zone("bow", [[0, 0], [100, 100], [100, 0], [0, 100]])]},
-     "zones.1", "zone 'bow': points_mm edges 1 and 3 cross"),
+     "zones.1.points_mm", "zones[bow].points_mm: edges 1 and 3 cross"),
     ({"zones": [zone("behind", [[100, -400], [400, -400], [400, -200]])]},
-     "zones.0.points_mm", "zone 'behind': entirely outside what the sensors can see"),
+     "zones.0.points_mm", "zones[behind].points_mm: entirely outside what the sensors can see"),
     ({"zones": [zone("a", MIDDLE), zone("a", CORNER)]}, "zones.1.id",
-     "zone 'a': id used by zones 0 and 1"),
-    ({"zones": [zone("k", MIDDLE, kind="room")]}, "zones.0", "zone 'k': kind = 'room'"),
-    ({"zones": [zone("m", MIDDLE, margin_mm=-5)]}, "zones.0", "zone 'm': margin_mm = -5"),
-    ({"zones": [zone("bad id!", MIDDLE)]}, "zones.0", "zone 'bad id!': id = 'bad id!'"),
-    ({"zones": [zone("x", MIDDLE, colour="red")]}, "zones.0", "colour"),
+     "zones[a].id: used by zones #1 and #2"),
+    ({"zones": [zone("k", MIDDLE, kind="room")]}, "zones.0.kind",
+     "zones[k].kind: Input should be 'presence', 'entry' or 'exclusion'"),
+    ({"zones": [zone("m", MIDDLE, margin_mm=-5)]}, "zones.0.margin_mm",
+     "zones[m].margin_mm: Input should be greater than or equal to 0"),
+    ({"zones": [zone("bad id!", MIDDLE)]}, "zones.0.id", "zones[bad id!].id: must be 1-32"),
+    ({"zones": [zone("x", MIDDLE, colour="red")]}, "zones.0.colour",
+     "zones[x].colour: Extra inputs"),
     ({"zone": []}, "zone", "Extra inputs"),
 ]
 
