@@ -15,7 +15,7 @@ from fastapi.responses import JSONResponse, StreamingResponse
 from pydantic import BaseModel, Field
 
 from app.history.queries import HistoryUnavailable
-from app.web.api import ErrorBody
+from app.web.errors import error_response, error_responses
 
 router = APIRouter(tags=["history"])
 
@@ -23,10 +23,7 @@ LATEST_S = 4_102_444_800.0
 """2100-01-01: times beyond are typing mistakes (milliseconds sent as seconds)."""
 MAX_OCCUPANCY_S = 366 * 86_400.0
 
-_ERRORS: dict[int | str, dict[str, Any]] = {
-    422: {"model": ErrorBody, "description": "invalid range or parameter; the field is named"},
-    503: {"model": ErrorBody, "description": "history is off or cannot be read"},
-}
+_ERRORS = error_responses(422, 503)
 Since = Query(None, ge=0, le=LATEST_S, description="start, Unix s (default until - 1 h)")
 Until = Query(None, ge=0, le=LATEST_S, description="end (exclusive), Unix s (default now)")
 
@@ -91,12 +88,11 @@ class OccupancyOut(RangeOut):
 
 
 def _invalid(field: str, message: str) -> JSONResponse:
-    return JSONResponse({"error": "invalid", "detail": f"{field}: {message}",
-                         "fields": {field: message}}, status_code=422)
+    return error_response(422, f"{field}: {message}", fields={field: message})
 
 
 def _unavailable(detail: str) -> JSONResponse:
-    return JSONResponse({"error": "unavailable", "detail": detail}, status_code=503)
+    return error_response(503, detail)
 
 
 def _range(since: float | None, until: float | None) -> tuple[float, float] | JSONResponse:
@@ -126,7 +122,8 @@ async def _run(request: Request, fn_name: str, *args: Any) -> Any:
         return _unavailable(str(exc))
 
 
-@router.get("/api/history", response_model=HistoryPageOut, responses=_ERRORS)
+@router.get("/api/history", response_model=HistoryPageOut, responses=_ERRORS,
+            operation_id="getHistory")
 async def get_history(request: Request, since: float | None = Since,
                       until: float | None = Until,
                       limit: int = Query(1000, ge=1, le=10_000,
@@ -144,7 +141,8 @@ async def get_history(request: Request, since: float | None = Since,
             "events": page.events, "next_since": page.next_since}
 
 
-@router.get("/api/history/heatmap", response_model=HeatmapOut, responses=_ERRORS)
+@router.get("/api/history/heatmap", response_model=HeatmapOut, responses=_ERRORS,
+            operation_id="getHistoryHeatmap")
 async def get_heatmap(request: Request, since: float | None = Since,
                       until: float | None = Until,
                       cell_mm: int = Query(100, ge=10, le=1000,
@@ -161,7 +159,8 @@ async def get_heatmap(request: Request, since: float | None = Since,
             "cells": [{"x_mm": c.x_mm, "y_mm": c.y_mm, "seconds": c.seconds} for c in cells]}
 
 
-@router.get("/api/history/occupancy", response_model=OccupancyOut, responses=_ERRORS)
+@router.get("/api/history/occupancy", response_model=OccupancyOut, responses=_ERRORS,
+            operation_id="getHistoryOccupancy")
 async def get_occupancy(request: Request, since: float | None = Since,
                         until: float | None = Until) -> Any:
     """Occupied share of each zone over [since, until) and per clock hour (from events)."""
@@ -187,8 +186,11 @@ async def get_occupancy(request: Request, since: float | None = Since,
         for z in zones]}
 
 
-@router.get("/api/history/export", responses={**_ERRORS, 200: {"content": {"text/csv": {}}}},
-            response_class=StreamingResponse)
+@router.get("/api/history/export", response_class=StreamingResponse,
+            operation_id="exportHistory",
+            responses={**_ERRORS, 200: {"description": "CSV with a header row",
+                                        "content": {"text/csv": {"schema": {
+                                            "type": "string"}}}}})
 async def get_export(request: Request, since: float | None = Since,
                      until: float | None = Until,
                      what: Literal["positions", "events"] = Query(

@@ -9,8 +9,8 @@ from pydantic import BaseModel, ConfigDict, Field
 
 from app.service.control import ControlError
 from app.web import serialize
-from app.web.api import _ERRORS, control_error
 from app.web.auth import require_token
+from app.web.errors import control_error, error_responses
 from app.zones.config import MAX_ZONES, ZoneConfig
 
 router = APIRouter(tags=["zones"])
@@ -66,14 +66,15 @@ def zones_body(svc: Any) -> dict[str, Any]:
     }
 
 
-@router.get("/api/zones", response_model=ZonesOut)
+@router.get("/api/zones", response_model=ZonesOut, operation_id="listZones")
 async def get_zones(request: Request) -> Any:
     """Every zone with its live state and the reason of its last change."""
     return zones_body(request.app.state.service)
 
 
-@router.put("/api/zones", response_model=ZonesOut, dependencies=[Depends(require_token)],
-            responses={k: v for k, v in _ERRORS.items() if k != 409})
+@router.put("/api/zones", response_model=ZonesOut, operation_id="replaceZones",
+            dependencies=[Depends(require_token)],
+            responses=error_responses(401, 413, 422, 503))
 async def put_zones(request: Request, body: ZonesIn) -> Any:
     """Replace every zone: validated (422 names the zone and field), saved to the state
     directory, then applied at once; on any error the running zones stay as they were.
