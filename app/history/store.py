@@ -119,7 +119,8 @@ class HistoryStatus:
     """What ``/api/health`` and the metrics say about history."""
 
     state: str
-    """``starting``, ``ok``, ``stopped`` (a write failed: see ``detail``), ``closed``."""
+    """``starting``, ``ok``, ``stopped`` (a write failed: see ``detail``), ``closed``,
+    ``read_only`` (a replay)."""
     detail: str
     path: str
     queued: int
@@ -196,6 +197,10 @@ class HistoryStore:
             return HistoryStatus(self._state, self._detail, str(self.path), self._queue.qsize(),
                                  self._written_positions, self._written_events, self._dropped,
                                  self._db_bytes, self._renamed)
+
+    def read_only(self, detail: str) -> None:
+        """Never write (the writer is not started); the status says why."""
+        self._set_state("read_only", detail)
 
     def _set_state(self, state: str, detail: str) -> None:
         with self._lock:

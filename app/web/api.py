@@ -54,7 +54,7 @@ class SensorHealthOut(BaseModel):
 
 
 class HistoryHealthOut(BaseModel):
-    state: Literal["starting", "ok", "stopped", "closed"] = Field(
+    state: Literal["starting", "ok", "stopped", "closed", "read_only"] = Field(
         description="stopped: a write failed (full disk ...): see detail; tracking goes on")
     detail: str
     path: str

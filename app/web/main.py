@@ -97,8 +97,8 @@ class Service:
         self.zones.runtime.listeners.append(self._broadcast_zone_changes)
         self.zones.on_replaced.append(self._broadcast_zone_list)
         self.acquisition.zone_step = self.zones.runtime.evaluate
-        self.history = _make_history(settings, self.metrics)
-        if self.history is not None:
+        self.history = _make_history(settings, self.metrics, writable=mode != "replay")
+        if self.history is not None and self.history.writable:
             self.zones.runtime.listeners.append(self.history.recorder)
             self.zones.on_replaced.append(self.history.recorder.zones_changed)
         self.jobs = JobManager()
@@ -158,7 +158,7 @@ class Service:
 
     async def start(self) -> None:
         self.controller.loop = asyncio.get_running_loop()
-        if self.history is not None:
+        if self.history is not None and self.history.writable:
             self.history.start()
             self.history.recorder.zones_changed(self.zones.runtime.configs)
         if self.mode == "sim":
@@ -197,13 +197,17 @@ class Service:
             self.scene3d = None
 
 
-def _make_history(settings: Settings, metrics: Metrics) -> Any:
-    """The history database's service part, or None when ``[history] enabled = false``."""
+def _make_history(settings: Settings, metrics: Metrics, *, writable: bool) -> Any:
+    """The history database's service part, or None when ``[history] enabled = false``.
+
+    A replay reads the history but does not write it: the recording's positions are not
+    what happened at the time they are replayed.
+    """
     if not settings.history.enabled:
         return None
     from app.history.service import HistoryService
 
-    history = HistoryService(settings.history, settings.state_dir())
+    history = HistoryService(settings.history, settings.state_dir(), writable=writable)
     history.store.on_drop = metrics.history_dropped.inc
     return history
 def job_message(job: Job) -> str:

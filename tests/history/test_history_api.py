@@ -155,3 +155,18 @@ def test_a_corrupt_database_is_set_aside_at_start(tmp_path: Path, firmware: Any)
         assert aside.parent == tmp_path and aside.name.startswith("history.sqlite3.corrupt-")
         assert aside.read_bytes().startswith(b"\x00garbage")
         assert client.get("/api/history").json()["positions"]
+
+
+def test_a_replay_reads_history_but_does_not_write_it(tmp_path: Path) -> None:
+    from fastapi.testclient import TestClient
+    from service_support import make_settings, replay_app, write_clock_recording
+
+    recording = write_clock_recording(tmp_path / "clock.jsonl", seconds=3.0)
+    settings = make_settings(tmp_path / "state", zones=[zone("middle", MIDDLE)])
+    with TestClient(replay_app(settings, recording)) as client:
+        health = wait_for(client, lambda b: b["history"] is not None, "/api/health")
+        assert health["history"]["state"] == "read_only"
+        assert "replay" in health["history"]["detail"]
+        time.sleep(1.5)  # frames play; nothing may reach the database
+        assert client.get("/api/history").status_code == 200
+    assert not (tmp_path / "state" / "history.sqlite3").exists()
