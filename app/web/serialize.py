@@ -7,7 +7,8 @@ them to screen cells with the mirroring documented in ``tracking/geometry.py``.
 from __future__ import annotations
 
 import math
-from typing import Any
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import orjson
@@ -18,7 +19,11 @@ from drivers.sim.scene import BOARD_LENGTH_MM, BRACKET_DEPTH_MM
 from tracking.frames import ZoneFrame
 from tracking.geometry import Rig, grid_size, zone_angles_deg
 from tracking.result import ZONE_REASONS, TrackResult
-from tracking.zones import ZoneState
+from tracking.zones import ZoneEvent, ZoneState
+
+if TYPE_CHECKING:
+    from app.zones.config import ZoneConfig
+    from app.zones.runtime import ZoneUpdate
 
 
 def dumps(data: Any) -> bytes:
@@ -118,7 +123,7 @@ def health_summary(snap: Snapshot) -> dict[str, Any]:
             for sid, h in snap.health.items()}
 
 
-def zone_full(state: ZoneState, config: Any) -> dict[str, Any]:
+def zone_full(state: ZoneState, config: ZoneConfig) -> dict[str, Any]:
     """A zone with its live state (``GET /api/zones``); ``config`` is its ZoneConfig."""
     return {
         "id": state.zone_id, "name": config.label, "kind": state.kind,
@@ -131,16 +136,15 @@ def zone_full(state: ZoneState, config: Any) -> dict[str, Any]:
     }
 
 
-def zone_messages(update: Any, config_of: Any) -> list[tuple[str, str]]:
+def zone_messages(update: ZoneUpdate, config_of: Callable[[str], ZoneConfig | None]
+                  ) -> list[tuple[str, str]]:
     """(zone id, encoded ``zone`` message) for one zone update, per zone that changed.
 
     contracts.md's keys (``id``, ``occupied``, ``t``, ``reason``) plus the state, the zone's
     name and kind, its tracks and the event (``entered`` ... ``cleared``, or null when only
     the state changed, e.g. a track lost inside and held).
     """
-    last_event: dict[str, Any] = {}
-    for event in update.events:
-        last_event[event.zone_id] = event
+    last_event: dict[str, ZoneEvent] = {e.zone_id: e for e in update.events}  # the last wins
     out = []
     for state in update.changed:
         config = config_of(state.zone_id)

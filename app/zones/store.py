@@ -13,6 +13,7 @@ import logging
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any, Literal
 
 import orjson
@@ -58,7 +59,7 @@ class ZoneFile:
         self.store = store
 
     @property
-    def path(self) -> Any:
+    def path(self) -> Path:
         return self.store.document_path(FILE_NAME)
 
     def save(self, zones: Sequence[ZoneConfig], digest: str) -> float:
