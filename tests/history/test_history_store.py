@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import logging
 import sqlite3
+import time
 from pathlib import Path
 
 import pytest
@@ -209,3 +210,20 @@ def test_intervals_left_open_by_a_crash_are_closed_at_the_next_start(tmp_path: P
         ("cleared", "restart")]
     assert events[-1]["t"] == T0 + 10  # the last time the crashed run wrote
     again.close()
+
+
+def test_the_writer_enforces_retention_by_itself(tmp_path: Path) -> None:
+    # rows 40 days old, then a store with a 30-day retention started on that file: its
+    # writer thread trims at start (and every minute), without anyone asking
+    path = tmp_path / "h.sqlite3"
+    old = started(path, clock=lambda: T0)
+    for row in rows(10):
+        old.put_position(row)
+    old.flush()
+    old.close()
+    later = started(path, retention_days=30, clock=lambda: T0 + 40 * 86_400)
+    deadline = time.monotonic() + 10
+    while time.monotonic() < deadline and HistoryReader(path).page(T0, T0 + 100, 100).positions:
+        time.sleep(0.05)
+    assert HistoryReader(path).page(T0, T0 + 100, 100).positions == []
+    later.close()
