@@ -118,15 +118,16 @@ def program_minima(one: NDArray[np.int64], two: NDArray[np.int64]
     return a, b
 
 
-def triangulate_many(a_mm: NDArray[np.int64], b_mm: NDArray[np.int64]
+def triangulate_many(a_mm: NDArray[np.int64], b_mm: NDArray[np.int64], *, exact: bool = True
                      ) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.bool_],
                                 NDArray[np.bool_]]:
     """:func:`triangulate` for arrays: x, y (whole mm), no-clamp flags, and validity (A > 0).
 
     The cosine is computed in whole arrays; the angle's functions go through ``math`` value
     by value, since numpy's vectorised cos and sin can differ from the C library's in the
-    last bit, which truncation turns into a millimetre. Where A = 0 the program would have
-    stopped; x and y are NaN there.
+    last bit, which truncation turns into a millimetre (``exact=False`` takes numpy's, for
+    searches over many hypotheses). Where A = 0 the program would have stopped; x and y are
+    NaN there.
     """
     a = np.asarray(a_mm, dtype=np.float64)
     b = np.asarray(b_mm, dtype=np.float64)
@@ -135,6 +136,11 @@ def triangulate_many(a_mm: NDArray[np.int64], b_mm: NDArray[np.int64]
     with np.errstate(divide="ignore", invalid="ignore"):
         cos_theta = (a * a + c * c - b * b) / (2.0 * a * c)
     clamped = np.clip(cos_theta, -1.0, 1.0)
+    ok = valid & (clamped == cos_theta)
+    if not exact:
+        angles = np.arccos(np.where(valid, clamped, 1.0))
+        return (np.where(valid, np.trunc(a * np.cos(angles)), np.nan),
+                np.where(valid, np.trunc(a * np.sin(angles)), np.nan), ok, valid)
     x = np.full(a.shape, np.nan)
     y = np.full(a.shape, np.nan)
     for i in np.ndindex(a.shape):
@@ -143,7 +149,7 @@ def triangulate_many(a_mm: NDArray[np.int64], b_mm: NDArray[np.int64]
         theta = math.acos(float(clamped[i]))
         x[i] = int(a[i] * math.cos(theta))
         y[i] = int(a[i] * math.sin(theta))
-    return x, y, valid & (clamped == cos_theta), valid
+    return x, y, ok, valid
 
 
 class PaperProgram:

@@ -54,6 +54,20 @@ class Physics:
     zone_blur_deg: float = 0.0
     """Gaussian blur (1 sigma, degrees) of every zone's edges: the receiver optics' point
     spread, which lets neighbouring zones share what lies near their common edge."""
+    far_wall_mm: float = 2500.0
+    """Where the room's wall beyond the frame's open side stands (y, mm): what the zones
+    looking out of the frame see (the paper does not describe its room)."""
+    side_wall_margin_mm: float = 1500.0
+    """How far the room's side walls stand outside the sensors (x, mm)."""
+    detect_snr: float = 3.0
+    """Signal-to-noise ratio from which a zone reports a target at all (status 3 below 5,
+    the chip's valid threshold): how weak a return the firmware still reports."""
+    ambient_noise_gain: float = 1.0
+    """How much more lamp light spoils the timing than its shot noise alone would: mains
+    lamps flicker at twice the mains frequency, so the chip's ambient estimate and the
+    histogram it subtracts it from see different light. The range sigma uses
+    ``N_s / sqrt(N_s + N_dark + gain * N_light)``; detection and status keep the plain
+    ratio, and the SPADs' dark counts are steady (gain 1)."""
     sigma_bias: float = 0.0
     """Weak returns read long: every reading is biased by this many times its zone's range
     sigma (a pulse with a scattering tail, located less well the fewer photons it has;
@@ -67,6 +81,11 @@ class Physics:
                              f" got {self.distance_model!r}")
         if not 20.0 <= self.fov_deg <= 90.0:
             raise ValueError(f"fov_deg must be between 20 and 90, got {self.fov_deg}")
+        if not 1.0 <= self.detect_snr <= 5.0:
+            raise ValueError(f"detect_snr must be between 1 and 5, got {self.detect_snr}")
+        if not 1.0 <= self.ambient_noise_gain <= 1000.0:
+            raise ValueError("ambient_noise_gain must be between 1 and 1000, got "
+                             f"{self.ambient_noise_gain}")
         if not 0.0 <= self.zone_blur_deg <= 5.0:
             raise ValueError(f"zone_blur_deg must be between 0 and 5, got {self.zone_blur_deg}")
         if not self.noise_scale > 0 or not 0.8 <= self.range_scale <= 1.2:
@@ -89,7 +108,16 @@ class Physics:
 
 
 IDEAL = Physics(name="ideal")
-FITTED = Physics(name="fitted")
+FITTED = Physics(
+    name="fitted", distance_model="radial", target_excess_mm=9.7, sigma_bias=3.7,
+    noise_scale=1.3, detect_snr=2.0, ambient_noise_gain=10.0,
+    ambient_kcps={"dark": 0.0, "room": 0.5, "sunlight": 200.0})
+"""``tof-tracker validate`` (docs/validation.md): the paper's dark table fits best with a
+radial distance, a 10 mm range excess on the foam and weak returns reading 3.7 range
+sigmas long (stage 2), noise 1.3 times the model's sigma (stage 3); room light as dim as
+0.5 kcps/SPAD with ten times the shot noise's effect on timing, and weak returns reported
+down to a signal-to-noise ratio of 2 (stage 4: the real program never met an empty zone
+in room light). ``sunlight`` is not in the paper: its rate stays the earlier assumption."""
 PRESETS: dict[str, Physics] = {"fitted": FITTED, "ideal": IDEAL}
 DEFAULT = FITTED
 

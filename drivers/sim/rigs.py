@@ -12,7 +12,11 @@ people: one standing or walking beyond the frame's open side, a second person in
 
 Rig kinds (``tof-tracker simulate --rig KIND --rig-seed N``, :func:`deviations_for`):
 
-* ``nominal``: the world as the header says, apart from the physics (``--physics``).
+* ``nominal``: the scenario's own rig: for ``paper-dark``/``paper-room`` the paper's rig as
+  fitted (its brackets' roll in the header, its yaw errors and module offsets not), for the
+  others the header's rig exactly. The physics (``--physics``) applies either way.
+* ``ideal``: the configuration's default rig (no roll) and nothing hidden, for every
+  scenario; with ``--physics ideal`` the simulator as it was before the fit.
 * ``imperfect``: small mounting and ranging errors of a hand-built rig
   (:meth:`SensorError.random`), the earlier ``--imperfect``.
 * ``random``: everything drawn from the ranges of :func:`random_deviations` (documented
@@ -31,8 +35,8 @@ from drivers.sim.physics import SIM_DISTANCE_MODELS, Physics, physics_preset
 from drivers.sim.scene import MOUNT_HEIGHT_MM, SensorError
 from drivers.sim.targets import TargetShape
 
-RigKind = Literal["nominal", "imperfect", "random"]
-RIG_KINDS: tuple[RigKind, ...] = ("nominal", "imperfect", "random")
+RigKind = Literal["nominal", "ideal", "imperfect", "random"]
+RIG_KINDS: tuple[RigKind, ...] = ("nominal", "ideal", "imperfect", "random")
 Extra = Literal["outside", "second-person"]
 EXTRAS: tuple[Extra, ...] = ("outside", "second-person")
 """``outside``: a person beyond the frame's open side (in view, not in the tracked area);
@@ -149,6 +153,8 @@ def deviations_for(kind: str, seed: int = 0, physics: Physics | str | None = Non
     world = physics_preset(physics)
     if kind == "nominal":
         return Deviations(physics=world, seed=seed)
+    if kind == "ideal":
+        return Deviations(physics=world, kind="ideal", seed=seed)
     if kind == "imperfect":
         return imperfect_deviations(seed, world, sensor_ids)
     if kind == "random":

@@ -112,8 +112,18 @@ def _changed(last: object, now: tuple[str, float, float] | None) -> bool:
     return bool(last[0] != now[0] or abs(last[1] - now[1]) > 0.5 or abs(last[2] - now[2]) > 0.5)
 
 
-PAPER_ROLLS_DEG: tuple[float, float] = (0.0, 0.0)
-"""The nominal roll of the paper's two sensors in their brackets (header, not a deviation)."""
+PAPER_ROLLS_DEG: tuple[float, float] = (135.0, 135.0)
+"""The paper's sensors in their brackets: rolled so that the zone grid's anti-diagonal
+(zones 12, 9, 6, 3, the ones its program reads) is level, zone 12 on the sensor's left
+(``tof-tracker validate`` stage 1). Part of the rig, so of the header: a user who builds
+the paper's brackets configures ``roll_deg = 135``."""
+PAPER_RIG_ERRORS: dict[str, SensorError] = {
+    "left": SensorError(yaw_deg=-2.0, range_offset_mm=-15.3),
+    "right": SensorError(yaw_deg=2.0, range_offset_mm=15.3),
+}
+"""How the paper's rig differed from its nominal poses (stage 2 of the fit): yaw errors of
+its brackets and the two modules' range offsets (their difference; the common part is
+not separable from the target's range excess). Not in the header."""
 
 
 def _scene(lighting: Lighting, seed: int, dev: Deviations, targets: list[SimTarget],
@@ -154,7 +164,8 @@ def _paper(lighting: Lighting, seed: int, dev: Deviations) -> tuple[Scene, float
         segments.append(Segment(t, t + PAPER_HOLD_S, label, xy))
         t += PAPER_HOLD_S
     target = _target(Schedule(tuple(segments)), 50.0, dev)
-    return (_scene(lighting, seed, dev, [target], PAPER_ROLLS_DEG), t,
+    rolls = (0.0, 0.0) if dev.kind == "ideal" else PAPER_ROLLS_DEG
+    return (_scene(lighting, seed, dev, [target], rolls), t,
             f"the paper's experiment ({lighting}): {PAPER_EMPTY_S:g} s empty frame, then "
             f"P1-P4 for {PAPER_HOLD_S:g} s each")
 
@@ -219,6 +230,7 @@ _BUILDERS: dict[str, tuple[Lighting, float, Builder]] = {
     "two-targets": ("dark", 50.0, _two_targets),
 }
 SCENARIOS: tuple[str, ...] = tuple(_BUILDERS)
+PAPER_SCENARIOS = ("paper-dark", "paper-room")
 
 
 def sensor_errors_for(seed: int, sensor_ids: tuple[str, ...] = ("left", "right")) -> Errors:
@@ -239,6 +251,8 @@ def make_scenario(name: str, seed: int = 0, resolution: int = 16, ranging_hz: fl
     ``nominal``, ``imperfect``, ``random``) drawn from ``rig_seed`` (default: ``seed``),
     ``physics`` the world's preset (default ``fitted``), ``extras`` extra people;
     ``imperfect=True`` is ``rig="imperfect"``. ``deviations`` gives them directly instead.
+    The paper's scenarios on the nominal rig carry the paper rig's fitted errors
+    (:data:`PAPER_RIG_ERRORS`); a rig kind or ``deviations`` replaces them.
     The header rig (:meth:`Scenario.nominal_rig`) never shows them; ``meta["sim_truth"]``
     records them as provenance (for checking calibration, never for tracking).
     """
@@ -256,6 +270,8 @@ def make_scenario(name: str, seed: int = 0, resolution: int = 16, ranging_hz: fl
     if deviations is None:
         kind = "imperfect" if imperfect else rig
         deviations = deviations_for(kind, seed if rig_seed is None else rig_seed, physics)
+        if kind == "nominal" and name in PAPER_SCENARIOS:  # the paper's own rig, as fitted
+            deviations = dataclasses.replace(deviations, sensor_errors=dict(PAPER_RIG_ERRORS))
     dev = deviations.with_extras(extras)
     scene, duration, description = build(chosen, seed, dev)
     meta: dict[str, Any] = {

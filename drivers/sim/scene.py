@@ -34,9 +34,10 @@ Scene (contracts.md frame: mm, origin at sensor ``left``'s optical centre, +x to
   away). The floor (reflectance 0.15, a matte grey floor at 940 nm: assumption) still shows
   in the bottom rows from about 1 m on; ``mount_height_mm=120`` models a frame lying on a
   table instead, where the floor fills the bottom rows at 250-300 mm.
-* Room (``room=True``): walls at y = 2500 mm (beyond the open side), x = -1500 and
-  x = baseline + 1500, ceiling 2400 mm above the floor, reflectance 0.5 (painted plaster:
-  assumption). ``room=False`` leaves only the frame and the floor.
+* Room (``room=True``): a wall beyond the open side at y = ``physics.far_wall_mm``, side
+  walls ``physics.side_wall_margin_mm`` outside the sensors (2500 and 1500 mm before the
+  fit), ceiling 2400 mm above the floor, reflectance 0.5 (painted plaster: assumption).
+  ``room=False`` leaves only the frame and the floor.
 * Targets (:mod:`drivers.sim.targets`): vertical cylinders standing on the floor, 1500 mm
   tall so they fill the vertical field of view near the frame like the paper's
   fabric-covered tripod with a 10 cm foam cylinder (radius 50 mm, reflectance 0.5 for
@@ -227,8 +228,6 @@ MOUNT_HEIGHT_MM = 500.0
 BOARD_TOP_ABOVE_SENSOR_MM = 20.0
 FLOOR_REFLECTANCE = 0.15
 ROOM_REFLECTANCE = 0.5
-ROOM_WALL_Y_MM = 2500.0
-ROOM_SIDE_MARGIN_MM = 1500.0
 ROOM_HEIGHT_MM = 2400.0
 __all__ = ["PERSON_RADIUS_MM", "PERSON_REFLECTANCE", "TARGET_HEIGHT_MM", "TARGET_REFLECTANCE",
            "Scene", "SensorError", "SimTarget"]
@@ -454,6 +453,7 @@ class Scene:
         The nominal rig keeps the configuration's ``axial`` distance model whatever the
         physics.
         """
+        world = physics_preset(physics)
         base = Rig.paper(baseline_mm=baseline_mm, target_radius_mm=target_radius_mm)
         rig = dataclasses.replace(base, sensors=tuple(
             dataclasses.replace(pose, roll_deg=float(roll))
@@ -462,9 +462,10 @@ class Scene:
         planes = [Plane((0.0, 0.0, 1.0), floor_z, FLOOR_REFLECTANCE, "floor")]
         if room:
             planes += [
-                Plane((0.0, 1.0, 0.0), ROOM_WALL_Y_MM, ROOM_REFLECTANCE, "far wall"),
-                Plane((1.0, 0.0, 0.0), -ROOM_SIDE_MARGIN_MM, ROOM_REFLECTANCE, "left wall"),
-                Plane((1.0, 0.0, 0.0), baseline_mm + ROOM_SIDE_MARGIN_MM, ROOM_REFLECTANCE,
+                Plane((0.0, 1.0, 0.0), world.far_wall_mm, ROOM_REFLECTANCE, "far wall"),
+                Plane((1.0, 0.0, 0.0), -world.side_wall_margin_mm, ROOM_REFLECTANCE,
+                      "left wall"),
+                Plane((1.0, 0.0, 0.0), baseline_mm + world.side_wall_margin_mm, ROOM_REFLECTANCE,
                       "right wall"),
                 Plane((0.0, 0.0, 1.0), floor_z + ROOM_HEIGHT_MM, ROOM_REFLECTANCE, "ceiling"),
             ]
@@ -476,7 +477,7 @@ class Scene:
                    targets=list(targets), lighting=lighting, seed=seed, noise=noise,
                    failures=failures, mount_height_mm=mount_height_mm,
                    distance_model=distance_model, sensor_errors=dict(sensor_errors or {}),
-                   physics=physics_preset(physics))
+                   physics=world)
 
     @property
     def convention(self) -> SimDistanceModel:
@@ -564,7 +565,7 @@ class Scene:
         peaks = geo.static_peaks.get(target_order)
         if peaks is None:  # the static scene's peaks never change: computed once
             peaks = _peaks(geo.static, geo.weights, resolution, self.ambient_kcps,
-                           target_order)
+                           target_order, self.physics.detect_snr)
             geo.static_peaks[target_order] = peaks
         cylinders = self.cylinders(t_s)
         if cylinders:
@@ -576,7 +577,8 @@ class Scene:
                 rays = np.repeat(zones, geo.n_subrays)
                 sub = geo.static.subset(rays).nearest(moving.subset(rays))
                 peaks = peaks.overlay(zones, _peaks(sub, geo.weights, resolution,
-                                                    self.ambient_kcps, target_order))
+                                                    self.ambient_kcps, target_order,
+                                                    self.physics.detect_snr))
         return _render(self, geo, peaks, sensor_id, resolution, t_s, seq)
 
     @property
@@ -619,7 +621,7 @@ class _Peaks(NamedTuple):
 
 
 def _peaks(hits: Hits, weights: FloatArray, resolution: int, ambient_kcps: float,
-           target_order: TargetOrder) -> _Peaks:
+           target_order: TargetOrder, detect_snr: float = SNR_DETECT) -> _Peaks:
     """Histogram peaks, detection and target choice for the zones whose sub-ray hits these
     are (``hits`` holds ``zones * s_count`` rays, zone-major; ``weights`` (S,) is each
     sub-ray's share of its zone's response)."""
@@ -659,7 +661,7 @@ def _peaks(hits: Hits, weights: FloatArray, resolution: int, ambient_kcps: float
     n_s = peak_sig * counts
     n_b = (ambient * counts)[:, None]
     snr = np.where(has_peak, n_s / np.sqrt(n_s + n_b + 1e-12), 0.0)
-    detected = snr >= SNR_DETECT
+    detected = snr >= detect_snr
     if target_order == "strongest":
         choice = np.argmax(np.where(detected, peak_sig, -1.0), axis=1)
     else:
@@ -684,8 +686,14 @@ def _render(scene: Scene, geo: _ZoneGeometry, peaks: _Peaks, sensor_id: str, res
     factor = geo.factor
     error = scene.sensor_errors.get(sensor_id)
     scale, offset = (1.0, 0.0) if error is None else (error.range_scale, error.range_offset_mm)
-    sigma_mm = np.sqrt(SIGMA_FLOOR_MM**2 + (PULSE_SIGMA_MM / snr_chosen) ** 2) * factor
     physics = scene.physics
+    snr_timing = snr_chosen
+    if physics.ambient_noise_gain != 1.0:  # lamp light only, not the SPADs' dark counts
+        n_s, n_dark = s_chosen * counts, DARK_COUNT_KCPS * counts
+        n_light = np.maximum(ambient - DARK_COUNT_KCPS, 0.0) * counts
+        snr_timing = np.where(any_detected, n_s / np.sqrt(
+            n_s + n_dark + physics.ambient_noise_gain * n_light + 1e-12), 1.0)
+    sigma_mm = np.sqrt(SIGMA_FLOOR_MM**2 + (PULSE_SIGMA_MM / snr_timing) ** 2) * factor
     distance = (r_chosen * factor * scale * physics.range_scale + offset + geo.zone_bias
                 + physics.sigma_bias * sigma_mm)
     status = np.where(snr_chosen >= SNR_VALID,

@@ -83,7 +83,7 @@ def test_simulate_refuses_a_wrong_suffix_as_a_process(tmp_path):
 def test_record_sim_goes_through_the_emulated_chips_and_writes_truth(tmp_path, capsys):
     out = tmp_path / "rec.jsonl"
     # Real time: 0.6 s at 30 Hz is ~18 frames per sensor (the first may be lost to start-up).
-    code = main(["record", str(out), "--seconds", "0.6", "--sim", "static",
+    code = main(["record", str(out), "--seconds", "0.6", "--sim", "static", "--physics", "ideal",
                  "--ranging-hz", "30", "--config", str(_empty_config(tmp_path))])
     assert code == 0, capsys.readouterr().err
     rec = open_recording(out)

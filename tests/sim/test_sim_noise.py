@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from drivers.sim.physics import IDEAL
 from drivers.sim.raycast import Plane
 from drivers.sim.scenarios import make_scenario
 from drivers.sim.scene import Scene
@@ -16,6 +17,7 @@ ONE = Rig((SensorPose("s", 0.0, 0.0, 0.0, 0.0),), resolution=16)
 def wall_scene(distance_mm: float, lighting: str = "dark", *, failures: bool = False,
                seed: int = 0) -> Scene:
     return Scene(rig=ONE, planes=[Plane((1.0, 0.0, 0.0), distance_mm, 0.5)], boxes=[],
+                 physics=IDEAL,
                  targets=[], lighting=lighting, seed=seed, noise=True, failures=failures)  # type: ignore[arg-type]
 
 

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from drivers.sim.motion import Still
+from drivers.sim.physics import IDEAL
 from drivers.sim.raycast import Box, Plane
 from drivers.sim.scene import Scene, SimTarget
 from tracking.frames import TargetStatus
@@ -23,6 +24,7 @@ def bare_scene(*, planes=(), boxes=(), targets=(), per_axis=None, lighting="dark
     plane, so only the cylinder's height matters)."""
     subrays = {16: 6, 64: 4} if per_axis is None else {16: per_axis, 64: per_axis}
     return Scene(rig=ONE, planes=list(planes), boxes=list(boxes), targets=list(targets),
+                 physics=IDEAL,
                  lighting=lighting, noise=noise, failures=failures, seed=seed,
                  mount_height_mm=1500.0, distance_model=distance_model,
                  subrays_per_axis=subrays)
@@ -167,8 +169,8 @@ def test_room_light_shortens_the_maximum_range():
         "s", 16, 0.0)
     assert np.all(dark.target_status[centre] == TargetStatus.VALID)
     assert np.all(room.target_status[centre] == TargetStatus.SIGMA_FAIL)
-    paper = Scene.paper_rig()
-    ranges = {light: Scene.paper_rig(lighting=light).max_range_mm(16)
+    paper = Scene.paper_rig(physics="ideal")
+    ranges = {light: Scene.paper_rig(lighting=light, physics="ideal").max_range_mm(16)
               for light in ("dark", "room", "sunlight")}
     assert ranges["dark"] > ranges["room"] > ranges["sunlight"]
     assert 3300.0 < ranges["dark"] < 3700.0  # calibrated to ST's "up to 350 cm"
@@ -184,17 +186,17 @@ def test_nothing_in_view_reports_no_target():
 
 def test_paper_rig_layout_and_truth():
     # Sensors 940 mm apart inside the 1000 mm frame: side-board faces 11 mm outside them.
-    scene = Scene.paper_rig(target_xy_mm=(330.0, 330.0))
+    scene = Scene.paper_rig(target_xy_mm=(330.0, 330.0), physics="ideal")
     assert scene.rig.baseline_mm == 940.0
     names = [b.name for b in scene.boxes]
     assert names == ["back board", "left board", "right board"]
     right = scene.boxes[2]
     assert right.lo_mm[0] == 951.0 and right.hi_mm[0] == 970.0
     assert scene.truth(3.0) == ("static", 330.0, 330.0)
-    assert Scene.paper_rig().truth(0.0) is None
+    assert Scene.paper_rig(physics="ideal").truth(0.0) is None
     # The target at P1 sits on left's optical axis (yaw 45): its centre zones read it at
     # about |(330, 330)| - 50 = 416.7 mm (plus the curvature term, < 10 mm).
-    frame = Scene.paper_rig((330.0, 330.0), noise=False).measure("left", 16, 0.0)
+    frame = Scene.paper_rig((330.0, 330.0), noise=False, physics="ideal").measure("left", 16, 0.0)
     centre = frame.distance_mm.reshape(4, 4)[0:3, 1:3]
     assert np.all((centre >= 416.0) & (centre <= 427.0))
 
@@ -204,7 +206,7 @@ def test_documented_range_table_matches_the_model():
     table = {"dark": (3.49, 2.56, 2.63, 1.93), "room": (2.37, 1.90, 1.96, 1.55),
              "sunlight": (0.94, 0.78, 0.81, 0.67)}
     for light, expected_m in table.items():
-        scene = Scene.paper_rig(lighting=light)
+        scene = Scene.paper_rig(lighting=light, physics="ideal")
         got = (scene.max_range_mm(16), scene.max_range_mm(64),
                scene.max_range_mm(16, 0.5), scene.max_range_mm(64, 0.5))
         assert np.allclose(np.array(got) / 1000.0, expected_m, atol=0.006), (light, got)
@@ -215,7 +217,7 @@ def test_max_range_prediction_matches_measure():
     # 50 % target, one ray per zone, centre zones (cos g = 0.98311, so the wall's radial
     # range there is the axial distance / 0.98311 and its incidence cosine 0.98311 too:
     # compare against the limit for reflectance 0.5 * 0.98311).
-    limit = Scene.paper_rig().max_range_mm(16, 0.5 * 0.98311)
+    limit = Scene.paper_rig(physics="ideal").max_range_mm(16, 0.5 * 0.98311)
     centre = [5, 6, 9, 10]
     inside = bare_scene(planes=[wall_ahead(0.97 * limit * 0.98311, 0.5)], per_axis=1)
     outside = bare_scene(planes=[wall_ahead(1.03 * limit * 0.98311, 0.5)], per_axis=1)
@@ -232,7 +234,8 @@ def test_pitch_tilts_the_zones_toward_the_ceiling():
     # 0.385987 = 2590.8 -> 2591; row 3 (el -22.5) climbs 0.5 - 0.358719 per mm: 7078.0,
     # beyond the detection limit -> no target.
     pitched = Rig((SensorPose("s", 0.0, 0.0, 0.0, 0.0, pitch_deg=30.0),), resolution=16)
-    scene = Scene(rig=pitched, planes=[Plane((0.0, 0.0, 1.0), 1000.0, 0.88)], boxes=[],
+    scene = Scene(physics=IDEAL,
+                  rig=pitched, planes=[Plane((0.0, 0.0, 1.0), 1000.0, 0.88)], boxes=[],
                   targets=[], noise=False, subrays_per_axis={16: 1, 64: 1})
     frame = scene.measure("s", 16, 0.0)
     grid = frame.distance_mm.reshape(4, 4)
@@ -247,7 +250,8 @@ def test_roll_180_turns_the_grid_upside_down_and_mirrors_it():
     # column 0.
     a = math.radians(26.25)
     rolled = Rig((SensorPose("s", 0.0, 0.0, 0.0, 0.0, roll_deg=180.0),), resolution=64)
-    scene = Scene(rig=rolled, planes=[], boxes=[], targets=[column(800.0 * math.cos(a),
+    scene = Scene(physics=IDEAL,
+                  rig=rolled, planes=[], boxes=[], targets=[column(800.0 * math.cos(a),
                                                                    800.0 * math.sin(a))],
                   noise=False, mount_height_mm=1500.0)
     seen = scene.measure("s", 64, 0.0).nb_target_detected > 0
@@ -259,8 +263,8 @@ def test_sensor_error_shifts_range_and_turns_the_real_pose():
     from drivers.sim.scene import SensorError
 
     # Range: 1000 mm wall, scale 1.01 and offset +10 -> 1000 * 1.01 + 10 = 1020 mm.
-    ranged = Scene(rig=ONE, planes=[wall_ahead(1000.0)], boxes=[], targets=[], noise=False,
-                   subrays_per_axis={16: 1, 64: 1},
+    ranged = Scene(physics=IDEAL, rig=ONE, planes=[wall_ahead(1000.0)], boxes=[], targets=[],
+                   noise=False, subrays_per_axis={16: 1, 64: 1},
                    sensor_errors={"s": SensorError(range_offset_mm=10.0, range_scale=1.01)})
     assert np.all(ranged.measure("s", 16, 0.0).distance_mm == 1020.0)
     # Pose: a post on the nominal axis at 800 mm straddles 8x8 columns 3 and 4 (az -3.75
@@ -268,7 +272,7 @@ def test_sensor_error_shifts_range_and_turns_the_real_pose():
     # sees it at az -3.75: column 3 only. The nominal rig (what the header says) is unchanged.
     post = [column(800.0, 0.0)]
     nominal = bare_scene(targets=post)
-    turned = Scene(rig=ONE, planes=[], boxes=[], targets=post, noise=False,
+    turned = Scene(physics=IDEAL, rig=ONE, planes=[], boxes=[], targets=post, noise=False,
                    mount_height_mm=1500.0, sensor_errors={"s": SensorError(yaw_deg=3.75)})
     _, col = zone_row_col(64)
     seen_nominal = nominal.measure("s", 64, 0.0).nb_target_detected > 0

@@ -28,8 +28,10 @@ def hand_frame(sensor_id: str, distances: dict[int, float], resolution: int = 16
 def sim_pair(xy: tuple[float, float] | None, resolution: int, t_s: float = 0.0, *,
              noise: bool = False, lighting: str = "dark", seed: int = 0
              ) -> dict[str, ZoneFrame | None]:
-    """Both sensors' frames of the paper's rig with the target at ``xy`` (None: empty)."""
-    scene = Scene.paper_rig(xy, lighting=lighting, seed=seed, noise=noise)  # type: ignore[arg-type]
+    """Both sensors' frames of the paper's rig with the target at ``xy`` (None: empty), in
+    the ideal physics the ``best`` estimator's forward model assumes."""
+    scene = Scene.paper_rig(xy, lighting=lighting, seed=seed, noise=noise,  # type: ignore[arg-type]
+                            physics="ideal")
     return {s: scene.measure(s, resolution, t_s) for s in SENSORS}
 
 

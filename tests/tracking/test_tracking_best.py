@@ -117,7 +117,7 @@ def test_pitched_rig_uses_the_sampled_model_and_still_tracks() -> None:
 
     from drivers.sim.scene import Scene
 
-    scene = Scene.paper_rig((450.0, 500.0), noise=False)
+    scene = Scene.paper_rig((450.0, 500.0), noise=False, physics="ideal")
     pitched = replace(scene.rig, sensors=tuple(replace(p, pitch_deg=3.0)
                                                for p in scene.rig.sensors))
     scene = replace(scene, rig=pitched, _cache={})

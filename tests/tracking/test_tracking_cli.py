@@ -15,10 +15,11 @@ TABLES = Path(__file__).resolve().parents[1] / "data" / "paper_tables.csv"
 
 @pytest.fixture(scope="module")
 def recording(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """paper-dark at 5 Hz for 17 s: 5 s empty, P1 (330, 330) 10 s, P2 (660, 330) 2 s."""
+    """paper-dark at 5 Hz for 17 s: 5 s empty, P1 (330, 330) 10 s, P2 (660, 330) 2 s (the
+    ideal physics and rig: these tests check the commands, not the estimator's realism)."""
     out = tmp_path_factory.mktemp("rec") / "paper.jsonl.gz"
     assert main(["simulate", str(out), "--scenario", "paper-dark", "--seconds", "17",
-                 "--hz", "5", "--seed", "3"]) == 0
+                 "--hz", "5", "--seed", "3", "--physics", "ideal", "--rig", "ideal"]) == 0
     return out
 
 

@@ -1,0 +1,1 @@
+"""The simulator checked against the paper's real measurements (``tof-tracker validate``)."""
