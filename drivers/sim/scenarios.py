@@ -24,6 +24,7 @@ from drivers.sim.motion import (
     Segment,
     Still,
     Trajectory,
+    demo_walk,
     person_crossings,
     random_walk,
 )
@@ -179,6 +180,19 @@ def _walk(lighting: Lighting, seed: int, dev: Deviations) -> tuple[Scene, float,
             "stopping at random spots and walking out again; label null while outside")
 
 
+DEMO_LOOP_S = 60.0
+"""One lap of the ``serve --sim`` demo; the service's clock loops over it."""
+
+
+def _demo(lighting: Lighting, seed: int, dev: Deviations) -> tuple[Scene, float, str]:
+    target = _target(demo_walk(seed, DEMO_LOOP_S, frame_interior_mm()), 50.0, dev)
+    return (_scene(lighting, seed, dev, [target]), DEMO_LOOP_S,
+            "the serve --sim demo: 4 s of empty frame, then the paper's target carried in "
+            "through the open side and from spot to spot at walking pace (0.25-0.45 m/s, "
+            "short stops), back to the open side and lifted away; in view 92 % of the "
+            "minute")
+
+
 def _walk_legs(lighting: Lighting, seed: int, dev: Deviations) -> tuple[Scene, float, str]:
     duration = 60.0
     path = person_crossings(seed, duration, frame_interior_mm())
@@ -228,6 +242,7 @@ _BUILDERS: dict[str, tuple[Lighting, float, Builder]] = {
     "empty": ("dark", 50.0, _empty),
     "random-walk": ("dark", 50.0, _random_walk),
     "two-targets": ("dark", 50.0, _two_targets),
+    "demo": ("room", 50.0, _demo),
 }
 SCENARIOS: tuple[str, ...] = tuple(_BUILDERS)
 PAPER_SCENARIOS = ("paper-dark", "paper-room")
