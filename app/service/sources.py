@@ -331,12 +331,13 @@ def sim_scene(settings: Settings) -> tuple[Any, float | None]:
 
     try:
         scen = make_scenario(SIM_DEMO_SCENARIO, resolution=settings.resolution,
-                             ranging_hz=settings.ranging_hz)
+                             ranging_hz=settings.ranging_hz, physics=settings.sim_physics)
         return scen.scene, float(scen.duration_s)
     except (KeyError, ValueError, AttributeError) as exc:
         log.warning("sim: no %r scenario (%s); using a static target at %s",
                     SIM_DEMO_SCENARIO, exc, SIM_STATIC_TARGET_MM)
-        return Scene.paper_rig(target_xy_mm=SIM_STATIC_TARGET_MM), None
+        return Scene.paper_rig(target_xy_mm=SIM_STATIC_TARGET_MM,
+                               physics=settings.sim_physics), None
 
 
 @dataclasses.dataclass
