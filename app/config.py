@@ -128,8 +128,9 @@ class Settings(BaseSettings):
     estimator: Literal["paper", "paper-program", "best"] = "best"
     distance_model: Literal["axial", "radial"] = "axial"
     sim_physics: Literal["fitted", "ideal"] = Field(
-        "fitted", description="serve --sim: the simulated rig's physics, fitted to the "
-        "paper's measurements or ideal (docs/validation.md)")
+        "ideal", description="serve --sim: the simulated rig's physics, ideal (what the best "
+        "estimator assumes; the demo's default until best learns the rig) or fitted to the "
+        "paper's measurements (docs/validation.md)")
     host: str = "127.0.0.1"
     port: int = Field(8000, ge=1, le=65535)
     viser_port: int = Field(8080, ge=1, le=65535)

@@ -110,9 +110,12 @@ Sensor model
   assumes the target fills the zone at normal incidence.
 * Ambient: ``DARK_COUNT_KCPS`` (0.3 kcps/SPAD) plus the lighting preset's rate scaled by the
   mean reflectance the zone sees (divided by 0.5; no-hit rays count as 0.5). Presets, as
-  rates at reflectance 0.5: ``dark`` 0, ``room`` 3, ``sunlight`` 200 kcps/SPAD (assumptions,
-  chosen so range visibly shrinks under ambient light as ST and the paper both report).
-  Resulting valid-range limits for a target filling a zone at normal incidence:
+  rates at reflectance 0.5 (``physics.ambient_kcps``): ``dark`` 0, ``room`` 3, ``sunlight``
+  200 kcps/SPAD in the ``ideal`` physics (assumptions, chosen so range visibly shrinks
+  under ambient light as ST and the paper both report); the ``fitted`` physics has room
+  light at 0.5 (the paper's room was dim at 940 nm, ``docs/validation.md``), which moves the
+  room row below to 3.05 / 2.33 / 2.41 / 1.82 m. Resulting valid-range limits for a target
+  filling a zone at normal incidence (``ideal``):
 
   ==========  ============  ============  ============  ============
   lighting    88 %, 4x4     88 %, 8x8     50 %, 4x4     50 %, 8x8

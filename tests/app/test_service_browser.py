@@ -35,8 +35,6 @@ def served(tmp_path: Path) -> Iterator[str]:
     """A real service on 127.0.0.1 (sim rig, 3D on), stopped with SIGINT afterwards."""
     port, viser_port = _free_port(), _free_port()
     env = {k: v for k, v in os.environ.items() if not k.startswith("TOF_TRACKER_")}
-    # The page against the API needs a smoothly tracked marker: the physics best assumes.
-    env["TOF_TRACKER_SIM_PHYSICS"] = "ideal"
     proc = subprocess.Popen(
         [sys.executable, "-m", "app", "serve", "--sim", "--port", str(port),
          "--viser-port", str(viser_port), "--data-dir", str(tmp_path)],
