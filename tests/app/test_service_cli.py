@@ -88,8 +88,8 @@ def _write_recording(path: Path, hz: int = 15) -> None:
     """1 s of the empty frame, then 1 s with a still target at (400, 450)."""
     # A rig unlike the default one (baseline 800 mm, 8x8) shows the header wins.
     rig = Rig.paper(baseline_mm=800.0, resolution=64)
-    empty = Scene.paper_rig(target_xy_mm=None, baseline_mm=800.0)
-    target = Scene.paper_rig(target_xy_mm=(400.0, 450.0), baseline_mm=800.0)
+    empty = Scene.paper_rig(target_xy_mm=None, baseline_mm=800.0, physics="ideal")
+    target = Scene.paper_rig(target_xy_mm=(400.0, 450.0), baseline_mm=800.0, physics="ideal")
     header = RecordingHeader(resolution=64, ranging_hz=hz, sensors=rig.sensors,
                              target_radius_mm=50.0)
     with RecordingWriter(path, header) as writer:

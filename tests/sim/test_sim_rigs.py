@@ -112,3 +112,17 @@ def test_simulate_rig_options_from_the_command_line(tmp_path, capsys):
                      *argv]) == 2
         err = capsys.readouterr().err.strip()
         assert message in err and "\n" not in err
+
+
+def test_the_papers_rig_is_rolled_in_the_header_and_its_errors_are_not():
+    paper = make_scenario("paper-dark")
+    assert [p.roll_deg for p in paper.nominal_rig().sensors] == [135.0, 135.0]
+    assert [p.yaw_deg for p in paper.nominal_rig().sensors] == [45.0, 135.0]
+    hidden = paper.meta["sim_truth"]["sensor_errors"]
+    assert hidden["left"]["yaw_deg"] == -2.0 and hidden["right"]["range_offset_mm"] == 15.3
+    ideal = make_scenario("paper-dark", rig="ideal", physics="ideal")
+    assert [p.roll_deg for p in ideal.nominal_rig().sensors] == [0.0, 0.0]
+    assert ideal.scene.sensor_errors == {} and ideal.scene.physics.name == "ideal"
+    walk = make_scenario("walk")  # other scenarios: the header's rig exactly
+    assert walk.scene.sensor_errors == {}
+    assert [p.roll_deg for p in walk.nominal_rig().sensors] == [0.0, 0.0]
