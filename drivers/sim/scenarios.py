@@ -116,8 +116,9 @@ def _changed(last: object, now: tuple[str, float, float] | None) -> bool:
 PAPER_ROLLS_DEG: tuple[float, float] = (135.0, 135.0)
 """The paper's sensors in their brackets: rolled so that the zone grid's anti-diagonal
 (zones 12, 9, 6, 3, the ones its program reads) is level, zone 12 on the sensor's left
-(``tof-tracker validate`` stage 1). Part of the rig, so of the header: a user who builds
-the paper's brackets configures ``roll_deg = 135``."""
+(``tof-tracker validate`` stage 1). A fitted fact about the paper's rig, not part of the
+configuration (whose default roll is 0, contracts.md): the header keeps roll 0 and the
+roll is one more deviation the estimator must find for itself (:func:`_with_paper_rolls`)."""
 PAPER_RIG_ERRORS: dict[str, SensorError] = {
     "left": SensorError(yaw_deg=-2.0, range_offset_mm=-15.3),
     "right": SensorError(yaw_deg=2.0, range_offset_mm=15.3),
@@ -127,13 +128,12 @@ its brackets and the two modules' range offsets (their difference; the common pa
 not separable from the target's range excess). Not in the header."""
 
 
-def _scene(lighting: Lighting, seed: int, dev: Deviations, targets: list[SimTarget],
-           rolls_deg: tuple[float, float] = (0.0, 0.0)) -> Scene:
+def _scene(lighting: Lighting, seed: int, dev: Deviations, targets: list[SimTarget]) -> Scene:
     """The paper's frame with these targets, the deviations' world and its extra people."""
     extras = [_extra(name, seed) for name in dev.extras]
     return Scene.paper_rig(lighting=lighting, seed=seed, sensor_errors=dev.sensor_errors,
                            targets=[*targets, *extras], physics=dev.physics,
-                           mount_height_mm=dev.mount_height_mm, rolls_deg=rolls_deg)
+                           mount_height_mm=dev.mount_height_mm)
 
 
 def _extra(name: str, seed: int) -> SimTarget:
@@ -158,6 +158,15 @@ def _target(trajectory: Trajectory, radius_mm: float, dev: Deviations,
                      reflectance=reflectance, shape=dev.target_shape or shape)
 
 
+def _with_paper_rolls(dev: Deviations) -> Deviations:
+    """These deviations with the paper's bracket rolls added to the sensors' true poses."""
+    errors = dict(dev.sensor_errors)
+    for sensor_id, roll in zip(("left", "right"), PAPER_ROLLS_DEG, strict=True):
+        error = errors.get(sensor_id, SensorError())
+        errors[sensor_id] = dataclasses.replace(error, roll_deg=error.roll_deg + roll)
+    return dataclasses.replace(dev, sensor_errors=errors)
+
+
 def _paper(lighting: Lighting, seed: int, dev: Deviations) -> tuple[Scene, float, str]:
     segments = [Segment(0.0, PAPER_EMPTY_S, None, None)]
     t = PAPER_EMPTY_S
@@ -165,8 +174,7 @@ def _paper(lighting: Lighting, seed: int, dev: Deviations) -> tuple[Scene, float
         segments.append(Segment(t, t + PAPER_HOLD_S, label, xy))
         t += PAPER_HOLD_S
     target = _target(Schedule(tuple(segments)), 50.0, dev)
-    rolls = (0.0, 0.0) if dev.kind == "ideal" else PAPER_ROLLS_DEG
-    return (_scene(lighting, seed, dev, [target], rolls), t,
+    return (_scene(lighting, seed, dev, [target]), t,
             f"the paper's experiment ({lighting}): {PAPER_EMPTY_S:g} s empty frame, then "
             f"P1-P4 for {PAPER_HOLD_S:g} s each")
 
@@ -288,6 +296,8 @@ def make_scenario(name: str, seed: int = 0, resolution: int = 16, ranging_hz: fl
         if kind == "nominal" and name in PAPER_SCENARIOS:  # the paper's own rig, as fitted
             deviations = dataclasses.replace(deviations, sensor_errors=dict(PAPER_RIG_ERRORS))
     dev = deviations.with_extras(extras)
+    if name in PAPER_SCENARIOS and dev.kind != "ideal":
+        dev = _with_paper_rolls(dev)  # the brackets, on every rig but the ideal one
     scene, duration, description = build(chosen, seed, dev)
     meta: dict[str, Any] = {
         "simulator": "drivers.sim", "scenario": name, "seed": seed, "lighting": chosen,

@@ -114,12 +114,17 @@ def test_simulate_rig_options_from_the_command_line(tmp_path, capsys):
         assert message in err and "\n" not in err
 
 
-def test_the_papers_rig_is_rolled_in_the_header_and_its_errors_are_not():
+def test_the_papers_rig_hides_its_bracket_roll_and_errors_from_the_header():
     paper = make_scenario("paper-dark")
-    assert [p.roll_deg for p in paper.nominal_rig().sensors] == [135.0, 135.0]
+    assert [p.roll_deg for p in paper.nominal_rig().sensors] == [0.0, 0.0]
     assert [p.yaw_deg for p in paper.nominal_rig().sensors] == [45.0, 135.0]
+    assert [paper.scene.true_pose(s).roll_deg for s in ("left", "right")] == [135.0, 135.0]
     hidden = paper.meta["sim_truth"]["sensor_errors"]
     assert hidden["left"]["yaw_deg"] == -2.0 and hidden["right"]["range_offset_mm"] == 15.3
+    assert hidden["left"]["roll_deg"] == 135.0 and hidden["right"]["roll_deg"] == 135.0
+    upside = make_scenario("paper-dark", rig="random", rig_seed=3)  # brackets on any rig
+    drawn = upside.meta["sim_truth"]["sensor_errors"]
+    assert all(abs(e["roll_deg"]) > 90.0 for e in drawn.values())
     ideal = make_scenario("paper-dark", rig="ideal", physics="ideal")
     assert [p.roll_deg for p in ideal.nominal_rig().sensors] == [0.0, 0.0]
     assert ideal.scene.sensor_errors == {} and ideal.scene.physics.name == "ideal"
