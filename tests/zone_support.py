@@ -49,9 +49,10 @@ class MovableTarget(Trajectory):
 
 
 def movable_scene() -> tuple[Scene, MovableTarget]:
-    """The paper's rig with a :class:`MovableTarget` (rendered in the test's process)."""
+    """The paper's rig (ideal physics) with a :class:`MovableTarget`, rendered in the test's
+    process."""
     target = MovableTarget()
-    return Scene.paper_rig(targets=[SimTarget(target)]), target
+    return Scene.paper_rig(targets=[SimTarget(target)], physics="ideal"), target
 
 
 @contextmanager
@@ -59,9 +60,12 @@ def zone_service(tmp_path: Path, firmware: Any, *, scene: Scene | None = None,
                  prepare: Callable[[Any], None] | None = None,
                  **settings: Any) -> Iterator[TestClient]:
     """The service on the sim rig (a still target at (470, 500) unless ``scene``), both
-    sensors delivering; ``prepare(service)`` runs before it starts."""
+    sensors delivering; ``prepare(service)`` runs before it starts. The simulator's ideal
+    physics: these tests are about the zones and history, not the tracking's accuracy
+    (tests/zones/test_zones_walk.py runs the default, fitted one)."""
     cfg = make_settings(tmp_path, **settings)
-    rig = sim_rig(cfg, firmware, scene=scene or Scene.paper_rig(target_xy_mm=(470.0, 500.0)))
+    rig = sim_rig(cfg, firmware, scene=scene or Scene.paper_rig(target_xy_mm=(470.0, 500.0),
+                                                                physics="ideal"))
     app = create_app(cfg, "sim", sources=lambda: rig.sources, backoff=FAST_BACKOFF)
     if prepare is not None:
         prepare(app.state.service)
