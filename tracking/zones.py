@@ -76,6 +76,8 @@ MAX_RANGE_MM = 3500.0
 """The VL53L7CX's longest range (ST: up to 350 cm): the far edge of what a sensor sees."""
 MAX_POINTS = 64
 """Corners per zone polygon (a floor-plan zone needs a handful)."""
+MAX_COORD_MM = 1_000_000.0
+"""A kilometre: anything farther is a typing mistake (and would overflow the geometry)."""
 
 
 # -- polygons ---------------------------------------------------------------------------
@@ -97,6 +99,8 @@ def polygon_problem(points_mm: Sequence[Sequence[float]]) -> str | None:
         return "every point must be a pair [x_mm, y_mm]"
     if not np.all(np.isfinite(pts)):
         return "every coordinate must be a finite number of millimetres"
+    if np.any(np.abs(pts) > MAX_COORD_MM):
+        return f"coordinates must lie within ±{MAX_COORD_MM:.0f} mm of sensor left"
     nxt = np.roll(pts, -1, axis=0)
     for i in range(n):
         if np.allclose(pts[i], nxt[i], atol=1e-6):

@@ -30,6 +30,7 @@ def test_a_square_is_a_valid_zone_in_either_direction() -> None:
     ([(0, 0), (50, 50), (100, 100)], "lie on one line"),
     ([(0, 0), (100, 0), (100, 0), (0, 100)], "corners 2 and 3 are the same point"),
     ([(0, 0), (100, 0), (math.nan, 100)], "finite number"),
+    ([(0, 0), (1e300, 0), (0, 1e300)], "within ±1000000 mm"),
     ([(0, 0), (100, 0), (50, 120), (100, 100), (0, 100)], "edges 2 and 4 cross"),
 ])
 def test_bad_outlines_are_named(points: list[tuple[float, float]], message: str) -> None:
