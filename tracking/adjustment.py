@@ -18,7 +18,10 @@ scene) or ``tof-tracker calibrate`` (from known spots) find them:
   the other one (0: the rig's, 1: the other: a radial chip on an axial rig). The
   estimator multiplies a reading by ``1 + mix (q - 1)``, ``q`` the zone's
   :func:`convention_factor`;
-* ``noise_factor``: the readings' real scatter over the chip's reported sigma.
+* ``noise_factor``: the readings' real scatter over the chip's reported sigma;
+* ``sigma_bias``: weak returns read long: a reading lies this many of its own reported
+  ``range_sigma_mm`` beyond the surface (a pulse with a scattering tail is located later
+  the fewer photons it has; the fit of the simulator to the paper's tables puts it near 4).
 """
 
 from __future__ import annotations
@@ -46,11 +49,13 @@ class SensorAdjustment:
     pitch_deg: float = 0.0
     convention_mix: float = 0.0
     noise_factor: float = 1.0
+    sigma_bias: float = 0.0
 
     @property
     def is_identity(self) -> bool:
         return (self.layout.is_identity and self.excess_mm == 0.0 and self.pitch_deg == 0.0
-                and self.convention_mix == 0.0 and self.noise_factor == 1.0)
+                and self.convention_mix == 0.0 and self.noise_factor == 1.0
+                and self.sigma_bias == 0.0)
 
     def reading_scale(self, resolution: int, distance_model: DistanceModel = "axial"
                       ) -> FloatArray:

@@ -301,6 +301,8 @@ class FitEvidence(NamedTuple):
     """(n,) the target zones' readings as the chip gave them."""
     sigma_mm: FloatArray
     """(n,) the sigma the fit divided by."""
+    reported_sigma_mm: FloatArray
+    """(n,) the target zones' ``range_sigma_mm`` as the chip reported it."""
     x_mm: float
     y_mm: float
     code: NDArray[np.uint8]
@@ -487,6 +489,8 @@ class BestEstimator:
             [a.reading_scale(z, self.rig.distance_model) for a in adjust]) if adjust \
             else np.zeros(0)
         self._reading_offset = np.repeat([a.excess_mm for a in adjust], z)
+        self._sigma_bias = np.repeat([a.sigma_bias for a in adjust], z)
+        self._biased = any(a.sigma_bias != 0.0 for a in adjust)
         self._noise = np.repeat([a.noise_factor for a in adjust], z) * self._reading_scale
 
     def with_readings(self, adjustment: RigAdjustment) -> BestEstimator:
@@ -812,6 +816,8 @@ class BestEstimator:
         reading = obs = dist[idx]
         if self._adjusted:
             obs = obs * self._reading_scale[idx] - self._reading_offset[idx]
+            if self._biased:
+                obs = obs - self._sigma_bias[idx] * sigma[idx]
         groups = self._split_by_depth(sel, obs)
         if groups is not sel.groups or sel.several:
             groups = self._merge_near(sel, groups, obs)
@@ -822,6 +828,8 @@ class BestEstimator:
             reading = obs = dist[idx]
             if self._adjusted:
                 obs = obs * self._reading_scale[idx] - self._reading_offset[idx]
+                if self._biased:
+                    obs = obs - self._sigma_bias[idx] * sigma[idx]
             if multiple:
                 base_flags = (*base_flags, "multiple_targets")
         sigma_used = np.maximum(sigma[idx], cfg.min_sigma_mm) * sel.sigma_factor
@@ -896,7 +904,7 @@ class BestEstimator:
         cov = np.array([[c00, c01], [c01, c11]])
         cov.setflags(write=False)
         self.last_fit = FitEvidence(zs.zones, idx.size, fit.residual_all, fit.jacobian,
-                                    fit.weight, reading, sigma_used, x, y, code)
+                                    fit.weight, reading, sigma_used, sigma[idx], x, y, code)
         return RawEstimate(True, x, y, sigma_mm, cov, single or amb_flag or bool(missing),
                            min(max(quality, 0.0), 1.0), flags,
                            self._explain_cached(sel, resid) if not n_out

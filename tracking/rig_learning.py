@@ -71,6 +71,9 @@ PER_SENSOR = ("excess_mm", "yaw_deg", "pitch_deg")
 vector ends with the shared ``convention_mix``."""
 _EXCESS, _YAW, _PITCH = range(3)
 _K = len(PER_SENSOR)
+_MIX, _BIAS = -2, -1
+"""The shared parameters at the end of the vector: the convention mix and the sigma bias
+(weak returns read long by this many of their reported sigmas)."""
 
 
 @dataclass(frozen=True)
@@ -103,6 +106,9 @@ class LearnerConfig:
     about a degree from 7.5-15 deg zones), so this prior keeps it small unless the data
     insist; ``tof-tracker calibrate`` measures it at known spots."""
     prior_sigma: tuple[float, float, float] = (2.0, 3.0, 1.0)
+    prior_sigma_bias: float = 2.5
+    """Prior standard deviation of the sigma bias (the simulator's fit to the paper's
+    tables found 3.7; a chip that locates weak pulses without bias reads 0)."""
     """Prior standard deviations of yaw (deg), pitch (deg) and the convention mix around
     the header's values (as stated, 0, 0): a hand-built rig's brackets hold the yaw to
     a degree or two."""
@@ -177,6 +183,9 @@ class LearnedRig:
     steps: int = 0
     findings: tuple[str, ...] = ()
     """Discrete findings in words (orientation, roll, distance convention)."""
+    sigma_bias: float = 0.0
+    """Weak returns read long by this many of their reported sigmas."""
+    sigma_bias_sigma: float = math.inf
     state: str = "waiting"
     """``waiting`` (no frame with the target seen by both sensors yet), ``learning``,
     ``settled`` (the last steps changed nothing), ``checking`` (a calibration fixed the
@@ -191,7 +200,8 @@ class LearnedRig:
             poses.append(replace(pose, yaw_deg=pose.yaw_deg + s.yaw_offset_deg,
                                  roll_deg=pose.roll_deg + s.roll_deg))
             adjust[pose.id] = SensorAdjustment(s.layout, s.excess_mm, s.pitch_deg,
-                                               self.convention_mix, s.noise_factor)
+                                               self.convention_mix, s.noise_factor,
+                                               self.sigma_bias)
         return replace(rig, sensors=tuple(poses)), RigAdjustment(adjust)
 
     def messages(self, rig: Rig) -> list[str]:
@@ -219,6 +229,9 @@ class LearnedRig:
             if s.noise_factor > 1.3:
                 out.append(f"sensor {sid}'s readings scatter {s.noise_factor:.1f}x more "
                            "than the sigma it reports")
+        if abs(self.sigma_bias) > max(0.5, 3 * self.sigma_bias_sigma):
+            out.append(f"weak returns read long: {self.sigma_bias:.1f} of their reported "
+                       f"sigmas (+-{self.sigma_bias_sigma:.1f}) beyond the surface")
         if abs(self.convention_mix) > max(0.3, 3 * self.convention_sigma) \
                 and not any("distance" in f for f in self.findings):
             out.append(f"distance readings lie {self.convention_mix:.0%} of the way from "
@@ -243,6 +256,7 @@ class LearnedRig:
             }
         return {"state": self.state, "frames": self.frames, "steps": self.steps,
                 "convention_mix": num(self.convention_mix, 3),
+                "sigma_bias": num(self.sigma_bias, 2),
                 "distance_model": self.distance_model(rig),
                 "sensors": sensors, "messages": self.messages(rig)}
 
@@ -305,7 +319,7 @@ class RigLearner:
         cfg = self.config
         self._ids = tuple(p.id for p in self.rig.sensors)
         s = len(self._ids)
-        self._p = _K * s + 1
+        self._p = _K * s + 2  # ... then the convention mix and the sigma bias
         prior = np.zeros((self._p, self._p))
         for j in range(s):
             prior[_K * j + _YAW, _K * j + _YAW] = cfg.prior_sigma[0] ** 2
@@ -313,7 +327,8 @@ class RigLearner:
             for i in range(s):  # shared plus per-sensor part of the excess
                 prior[_K * j, _K * i] = cfg.prior_excess_mm**2 + (
                     cfg.prior_excess_difference_mm**2 / 2.0 if i == j else 0.0)
-        prior[-1, -1] = cfg.prior_sigma[2] ** 2
+        prior[-2, -2] = cfg.prior_sigma[2] ** 2
+        prior[-1, -1] = cfg.prior_sigma_bias**2
         self._prior_info = np.linalg.inv(prior)
         self._theta = np.zeros(self._p)
         self._info = self._prior_info.copy()
@@ -336,16 +351,21 @@ class RigLearner:
         self._boot_evidence: tuple[float, int] | None = None
         self._rows_checked = [False] * s
         self._sil = [_Silhouette() for _ in range(s)]
+        self._band: list[float | None] = [None] * s
+        """Angle (+-45) of a diagonal band the target shows in the chip's own grid."""
+        self._band_evidence: list[str | None] = [None] * s
         self._sil_done = [False] * s
         self._noise = [1.0] * s
         self._noise_samples = [_Ring(512) for _ in range(s)]
         self._origins = np.array([[p.x_mm, p.y_mm] for p in self.rig.sensors])
         self._pitch_rad = np.zeros(s)
         self._min_zones = cfg.min_zones_4x4 if self.rig.resolution == 16 else cfg.min_zones
-        self._caps = np.array([*(cfg.max_step[:_K] * s), cfg.max_step[_K]])
-        self._lo = np.array([*(tuple(b[0] for b in cfg.bounds[:_K]) * s), cfg.bounds[_K][0]])
-        self._hi = np.array([*(tuple(b[1] for b in cfg.bounds[:_K]) * s), cfg.bounds[_K][1]])
-        self._resolution = np.array([*((0.5, 0.25, 0.2) * s), 0.01])
+        self._caps = np.array([*(cfg.max_step[:_K] * s), cfg.max_step[_K], 1.0])
+        self._lo = np.array([*(tuple(b[0] for b in cfg.bounds[:_K]) * s), cfg.bounds[_K][0],
+                             -1.0])
+        self._hi = np.array([*(tuple(b[1] for b in cfg.bounds[:_K]) * s), cfg.bounds[_K][1],
+                             8.0])
+        self._resolution = np.array([*((0.5, 0.25, 0.2) * s), 0.01, 0.05])
         self._quiet_steps = 0
         self._applied_yaw = [0.0] * s
         self._applied = np.zeros(self._p)
@@ -466,8 +486,8 @@ class RigLearner:
             group = _nearest_group(frame.distance_mm, fg, n, cfg.silhouette_depth_mm)
             if group.size < cfg.silhouette_min_zones:
                 continue
-            up = estimator.adjustment.of(sid).layout.permutation(z)[group]
-            r, c = (up // n).astype(float), (up % n).astype(float)
+            # In the chip's own grid: the layout may still change, the roll follows it.
+            r, c = (group // n).astype(float), (group % n).astype(float)
             r -= r.mean()
             c -= c.mean()
             srr, scc, src = float(r @ r), float(c @ c), float(r @ c)
@@ -491,12 +511,10 @@ class RigLearner:
             if sil.diagonal[best] < 0.75 * sil.frames:
                 continue
             band = 45.0 if best == 0 else -45.0
-            roll = _roll_from_band(band)
-            self._roll[j] = roll
-            self._findings[f"roll {sid}"] = (
-                f"sensor {sid} looks rolled by {roll:+.0f} deg (the target shows as a band "
-                f"{band:+.0f} deg from vertical in its zones in {sil.diagonal[best]} of "
-                f"{sil.frames} frames, upright in {sil.upright}): set roll_deg = {roll:.0f}")
+            self._band[j] = band
+            self._band_evidence[j] = (
+                f"the target shows as a band {band:+.0f} deg from vertical in its zones in "
+                f"{sil.diagonal[best]} of {sil.frames} frames, upright in {sil.upright}")
             self._reset_sensor(j)
             changed = True
         return changed
@@ -583,7 +601,7 @@ class RigLearner:
         self._boot_evidence = (ratio, int(mix))
         for j in range(len(self._ids)):
             self._theta[_K * j + _EXCESS] = excess
-        self._theta[-1] = float(mix)
+        self._theta[_MIX] = float(mix)
         # The grid's answer is where the steps start, not a measurement: it can be off by
         # most of a grid step, and the steps must be free to move it.
         self._info = self._prior_info.copy()
@@ -791,11 +809,12 @@ class RigLearner:
         tan_el = np.tan(estimator.zone_angles_rad[1][zr])
         s_pitch = np.cos(pitch) - tan_el * np.sin(pitch)
         q1 = estimator.zone_convention[zr] - 1.0
-        mix = 1.0 + self._applied[-1] * q1
+        mix = 1.0 + self._applied[_MIX] * q1
         jt[target, _K * ts + _EXCESS] = -inv_sig
         jt[target, _K * ts + _PITCH] = d * mix * (-np.sin(pitch) - tan_el * np.cos(pitch)) \
             * (_DEG * inv_sig)
-        jt[target, p - 1] = d * s_pitch * q1 * inv_sig
+        jt[target, p + _MIX] = d * s_pitch * q1 * inv_sig
+        jt[target, p + _BIAS] = -ev.reported_sigma_mm * inv_sig
         return jt
 
     def _convention_evidence(self, gram: FloatArray, s: int) -> None:
@@ -805,9 +824,9 @@ class RigLearner:
         2 + P - 1 the mix, the last the residual."""
         p = self._p
         fit = [0, 1, *(2 + _K * j + _EXCESS for j in range(s))]
-        mix_col = 2 + p - 1
+        mix_col = 2 + p + _MIX
         gxx = gram[np.ix_(fit, fit)] + np.eye(len(fit)) * 1e-9
-        now = self._applied[-1]
+        now = self._applied[_MIX]
         for end in (0, 1):
             dm = end - now
             # y = r + dm * c; RSS = y'y - y'X (X'X)^-1 X'y
@@ -858,7 +877,7 @@ class RigLearner:
         rss0, rss1 = self._rss
         if min(rss0, rss1) <= 0:
             return
-        mix = self._theta[-1]
+        mix = self._theta[_MIX]
         other = "radial" if self.rig.distance_model == "axial" else "axial"
         if mix > 0.5 and rss0 >= self.config.ratio * rss1:
             self._findings["distance"] = (
@@ -895,6 +914,17 @@ class RigLearner:
         self._theta_cov = cov * self.config.uncertainty_inflation**2
         sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
         applied = self._theta.copy()  # what the estimator uses
+        for j in range(len(self._ids)):
+            band = self._band[j]
+            if band is not None:
+                # A sensor rolled by 45 or 135 deg is turned, not mirrored: its grid runs
+                # either as it is or turned by 180 deg with it (the rows follow the columns).
+                self._rows_reversed[j] = self._cols_reversed[j]
+                # A roll r shows a vertical target at -r in an upright grid; a mirror-like
+                # layout (one axis reversed) turns the chip's angle round, a 180 deg one
+                # (both) keeps it.
+                same = self._rows_reversed[j] == self._cols_reversed[j]
+                self._roll[j] = -(band if same else -band)
         sensors = {}
         for j in range(len(self._ids)):
             # The yaw in use moves only in steps of the yaw resolution: each change rebuilds
@@ -912,8 +942,9 @@ class RigLearner:
                 yaw_offset_deg=float(th[_YAW]), pitch_deg=float(th[_PITCH]),
                 noise_factor=self._noise[j],
                 sigma=tuple(float(v) for v in sd[_K * j:_K * j + _K]))  # type: ignore[arg-type]
-        self._pitch_rad = np.radians(applied[_PITCH:-1:_K])
-        found = [self._orientation_finding(j) for j in range(len(self._ids))]
+        self._pitch_rad = np.radians(applied[_PITCH:_K * len(self._ids):_K])
+        found = [self._roll_finding(j) or self._orientation_finding(j)
+                 for j in range(len(self._ids))]
         findings = [f for f in found if f] + list(self._findings.values())
         if not self.learn_continuous:
             state = "checking"
@@ -921,8 +952,20 @@ class RigLearner:
             state = "waiting"
         else:
             state = "settled" if self._quiet_steps >= 2 else "learning"
-        return LearnedRig(sensors, float(applied[-1]), float(sd[-1]), self._frames,
-                          self._steps, tuple(findings), state)
+        return LearnedRig(sensors, float(applied[_MIX]), float(sd[_MIX]), self._frames,
+                          self._steps, tuple(findings), float(applied[_BIAS]),
+                          float(sd[_BIAS]), state)
+
+    def _roll_finding(self, j: int) -> str | None:
+        """The sentence about a sensor rolled by 45 deg (with its layout's 180), or None."""
+        if self._band[j] is None:
+            return None
+        layout = ZoneLayout(self._rows_reversed[j], self._cols_reversed[j])
+        total = self._roll[j] + (180.0 if layout.orientation == "upside_down" else 0.0)
+        total = (total + 180.0) % 360.0 - 180.0
+        extra = " and mirrored = true" if layout.orientation in ("mirrored", "flipped") else ""
+        return (f"sensor {self._ids[j]} looks rolled by {total:+.0f} deg "
+                f"({self._band_evidence[j]}): set roll_deg = {total:.0f}{extra}")
 
     def _orientation_finding(self, j: int) -> str | None:
         """The sentence about sensor ``j``'s zone grid, or None when it looks upright."""
@@ -982,12 +1025,6 @@ def _nearest_group(distance_mm: FloatArray, candidates: NDArray[np.bool_], n: in
                         seen.add(q)
                         todo.append(q)
     return np.array(sorted(seen), dtype=np.intp)
-
-
-def _roll_from_band(angle_deg: float) -> float:
-    """The sensor roll that shows a vertical target as a band at ``angle_deg`` from the
-    grid's vertical (positive: the band's top leans toward higher column indices)."""
-    return -angle_deg if abs(angle_deg) < 90 else 90.0
 
 
 def _orientation_phrase(name: str) -> str:

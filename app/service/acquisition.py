@@ -36,6 +36,7 @@ from app.service.sources import FrameSource, ReplayFinished, SourceFatal
 from tracking.frames import ZoneFrame
 from tracking.geometry import Rig
 from tracking.result import TrackResult
+from tracking.zones import ZoneState
 
 log = logging.getLogger(__name__)
 
@@ -210,6 +211,8 @@ class Acquisition:
         self._trail: collections.deque[tuple[float, float]] = collections.deque(
             maxlen=TRAIL_LENGTH)
         self.frame_listeners: list[Callable[[ZoneFrame], None]] = []
+        self.zone_step: Callable[[TrackResult, float, bool], tuple[ZoneState, ...]] | None = None
+        """Evaluates the zones on each published result (result, Unix time, paused)."""
         self._tasks: list[asyncio.Task[None]] = []
         self._stopping = False
 
@@ -299,14 +302,39 @@ class Acquisition:
             self._wake.set()
             self._signal_sensors()
 
+    def restart_sources(self) -> None:
+        """Open every source again, as after a config change (a replay seeked after its end)."""
+        self._config_gen += 1
+        self._wake.set()
+        self._signal_sensors()
+
+    async def reset_track(self) -> None:
+        """Forget the track and the trail (the replay jumped to another time)."""
+        self._trail.clear()
+        reset = getattr(self.pipeline, "reset", None)
+        if callable(reset):
+            await self._in_pipeline(reset)
+
     @property
     def background(self) -> Any:
         return getattr(self.pipeline, "background", None)
 
+    def background_pairs(self) -> int:
+        """Frame pairs a background capture collects: about a second, at least five."""
+        return max(5, self.settings.ranging_hz)
+
     async def capture_background(self, pairs: int | None = None,
-                                 timeout_s: float = 10.0) -> Any:
-        """Collect ``pairs`` fresh frame pairs of the empty scene and learn them."""
-        wanted = pairs or max(5, self.settings.ranging_hz)
+                                 timeout_s: float | None = None,
+                                 on_pair: Callable[[int, int], None] | None = None) -> Any:
+        """Collect ``pairs`` fresh frame pairs of the empty scene and learn them.
+
+        ``on_pair(n, wanted)`` is called after each pair (a job's progress). The timeout,
+        by default 10 s or three times the capture at the current rate, raises
+        ``TimeoutError`` when the sensors deliver too few frames.
+        """
+        wanted = pairs or self.background_pairs()
+        if timeout_s is None:
+            timeout_s = max(10.0, 3.0 * wanted / self.settings.ranging_hz)
         collected: list[dict[str, ZoneFrame]] = []
         sub = self.hub.subscribe()
         try:
@@ -318,6 +346,8 @@ class Acquisition:
                     if snap.seq != last_seq and frames:
                         collected.append(frames)
                         last_seq = snap.seq
+                        if on_pair is not None:
+                            on_pair(len(collected), wanted)
         finally:
             self.hub.unsubscribe(sub)
         await self._in_pipeline(self.pipeline.capture_background, collected)
@@ -609,11 +639,18 @@ class Acquisition:
         if fresh and result.valid and result.x_mm is not None and result.y_mm is not None:
             self._trail.append((float(result.x_mm), float(result.y_mm)))
         self._seq += 1
-        snapshot = Snapshot(seq=self._seq, t_s=now, wall_time=time.time(), mode=self.mode,
+        wall_time = time.time()
+        zones: tuple[ZoneState, ...] = ()
+        if self.zone_step is not None:
+            try:
+                zones = self.zone_step(result, wall_time, self.paused)
+            except Exception:  # a zone bug must not stop publication
+                log.exception("zone evaluation failed")
+        snapshot = Snapshot(seq=self._seq, t_s=now, wall_time=wall_time, mode=self.mode,
                             rig=getattr(self.pipeline, "rig", self.rig), frames=frames,
                             health=self.health(), result=result,
                             trail_mm=tuple(self._trail), paused=self.paused,
-                            meta={"estimator": self.settings.estimator})
+                            meta={"estimator": self.settings.estimator}, zones=zones)
         self.metrics.snapshots.inc()
         self.hub.publish(snapshot)
 

@@ -85,12 +85,12 @@ def test_orientation_search_finds_an_upside_down_sensor_at_known_spots() -> None
     from tracking.calibration import choose_orientations
 
     errors = {"right": SensorError(roll_deg=180.0)}
-    empty = Scene.paper_rig(None, noise=False, sensor_errors=errors)
+    empty = Scene.paper_rig(None, noise=False, sensor_errors=errors, physics="ideal")
     background = BackgroundModel()
     background.capture([{s: empty.measure(s, 64, 0.0) for s in ("left", "right")}])
     frames, truth = [], []
     for xy in SPOTS:
-        scene = Scene.paper_rig(xy, noise=False, sensor_errors=errors)
+        scene = Scene.paper_rig(xy, noise=False, sensor_errors=errors, physics="ideal")
         for s in ("left", "right"):
             frames.append(scene.measure(s, 64, 0.0))
             truth.append(xy)

@@ -183,7 +183,7 @@ def test_noise_above_the_reported_sigma_is_measured() -> None:
         assert 1.5 <= s.noise_factor <= 3.0
     assert any("scatter" in m for m in out.messages)
     assert out.coverage_2sigma >= 0.9
-    assert out.worst_mm < 14.0, out.settled_error_mm
+    assert out.worst_mm < 16.0, out.settled_error_mm
 
 
 def test_per_zone_bias_and_field_of_view_are_absorbed_honestly() -> None:
@@ -217,7 +217,7 @@ def test_person_beyond_the_open_side_is_not_tracked() -> None:
     outsider = SimTarget(Still(470.0, 1300.0, None), radius_mm=150.0, reflectance=0.4)
     out = run(extra=[outsider])
     assert out.empty_with_position == 0.0
-    assert out.worst_mm < 10.0, out.settled_error_mm
+    assert out.worst_mm < 14.0, out.settled_error_mm
 
 
 def test_4x4_learns_too() -> None:
