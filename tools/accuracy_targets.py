@@ -73,36 +73,34 @@ def _evaluate(path: Path, estimator: str, calibration: Path | None = None) -> di
             "rig": doc.get("rig", {}).get("messages")}
 
 
+RUNS: tuple[tuple[str, str, int, str, str | None, tuple[str, ...]], ...] = (
+    # (case, scenario, resolution, rig, lighting, estimators besides best)
+    ("best", "paper-dark", 64, "random", None, ("paper-program",)),
+    ("walk-legs", "walk-legs", 64, "random", "dark", ()),
+    ("room", "paper-room", 64, "random", None, ("paper-program",)),
+    ("4x4", "paper-dark", 16, "random", None, ("paper-program",)),
+    ("fitted", "paper-dark", 64, "nominal", None, ("paper-program",)),
+)
+"""Each case: one recording, scored with best (named by the case) and the others (named
+"<case> <estimator>", or the estimator's name for the first case)."""
+
+
 def _seed_cases(seed: int, work: Path) -> dict[str, Any]:
     out: dict[str, Any] = {"seed": seed}
-    dark = work / f"dark64-{seed}.jsonl"
-    _simulate(dark, "paper-dark", seed, 64, "random")
-    out["best"] = _evaluate(dark, "best")
-    out["paper-program"] = _evaluate(dark, "paper-program")
-    spots = work / f"spots64-{seed}.jsonl"
-    _simulate(spots, "spots-dark", seed, 64, "random")
-    cal = work / f"cal-{seed}.toml"
-    code, text, err = _run(["calibrate", str(spots), "--out", str(cal), "--force"])
-    if code == 0:
-        out["calibrated"] = _evaluate(dark, "best", cal)
-    else:
-        out["calibrated"] = {"refused": err.strip()}
-    out["calibrate_report"] = text.strip().splitlines()
-    walk = work / f"legs64-{seed}.jsonl"
-    _simulate(walk, "walk-legs", seed, 64, "random", lighting="dark")
-    out["walk-legs"] = _evaluate(walk, "best")
-    room = work / f"room64-{seed}.jsonl"
-    _simulate(room, "paper-room", seed, 64, "random")
-    out["room"] = _evaluate(room, "best")
-    out["room paper-program"] = _evaluate(room, "paper-program")
-    dark16 = work / f"dark16-{seed}.jsonl"
-    _simulate(dark16, "paper-dark", seed, 16, "random")
-    out["4x4"] = _evaluate(dark16, "best")
-    out["4x4 paper-program"] = _evaluate(dark16, "paper-program")
-    fitted = work / f"fitted64-{seed}.jsonl"
-    _simulate(fitted, "paper-dark", seed, 64, "nominal")
-    out["fitted"] = _evaluate(fitted, "best")
-    out["fitted paper-program"] = _evaluate(fitted, "paper-program")
+    for case, scenario, resolution, rig, lighting, others in RUNS:
+        path = work / f"{case.replace(' ', '-')}-{seed}.jsonl"
+        _simulate(path, scenario, seed, resolution, rig, lighting)
+        out[case] = _evaluate(path, "best")
+        for name in others:
+            out[name if case == "best" else f"{case} {name}"] = _evaluate(path, name)
+        if case == "best":  # calibrated on five other spots of the same rig
+            spots = work / f"spots64-{seed}.jsonl"
+            _simulate(spots, "spots-dark", seed, 64, "random")
+            cal = work / f"cal-{seed}.toml"
+            code, text, err = _run(["calibrate", str(spots), "--out", str(cal), "--force"])
+            out["calibrated"] = _evaluate(path, "best", cal) if code == 0 \
+                else {"refused": err.strip()}
+            out["calibrate_report"] = text.strip().splitlines()
     return out
 
 
