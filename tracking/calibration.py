@@ -85,6 +85,8 @@ class SensorCorrection:
     scale: float = 1.0
     yaw_deg: float = 0.0
     orientation: str = "upright"
+    roll_deg: float = 0.0
+    """Added to the pose's roll (a sensor rolled by 45 or 135 deg in its bracket)."""
 
 
 @dataclass(frozen=True)
@@ -105,7 +107,8 @@ class Calibration:
         first = rig.sensors[0] if rig.sensors else None
         for i, pose in enumerate(rig.sensors):
             corr = self.sensors.get(pose.id, SensorCorrection())
-            new = replace(pose, yaw_deg=pose.yaw_deg + corr.yaw_deg)
+            new = replace(pose, yaw_deg=pose.yaw_deg + corr.yaw_deg,
+                          roll_deg=pose.roll_deg + corr.roll_deg)
             if i == 1 and self.baseline_mm is not None and first is not None:
                 dx, dy = pose.x_mm - first.x_mm, pose.y_mm - first.y_mm
                 length = math.hypot(dx, dy) or 1.0
@@ -139,6 +142,8 @@ class Calibration:
                                      "scale": round(c.scale, 6), "yaw_deg": round(c.yaw_deg, 4)}
             if c.orientation != "upright":
                 entry["orientation"] = c.orientation
+            if c.roll_deg:
+                entry["roll_deg"] = round(c.roll_deg, 3)
             sensors[sid] = entry
         out: dict[str, Any] = {"version": FORMAT_VERSION, "sensors": sensors}
         if self.baseline_mm is not None:
@@ -162,7 +167,8 @@ class Calibration:
             try:
                 sensors[str(sid)] = SensorCorrection(
                     float(entry.get("offset_mm", 0.0)), float(entry.get("scale", 1.0)),
-                    float(entry.get("yaw_deg", 0.0)), str(entry.get("orientation", "upright")))
+                    float(entry.get("yaw_deg", 0.0)), str(entry.get("orientation", "upright")),
+                    float(entry.get("roll_deg", 0.0)))
             except (TypeError, ValueError, AttributeError):
                 raise ValueError(f"calibration sensors.{sid}: offset_mm, scale and yaw_deg "
                                  "must be numbers") from None
@@ -449,6 +455,13 @@ def choose_orientations(rig: Rig, frames: Sequence[ZoneFrame],
         ratios[pose.id] = scores[other] / scores[pick] if math.isfinite(scores[other]) \
             else math.inf
     return OrientationChoice(choice, rms, ratios)
+
+
+def with_rolls(cal: Calibration, rolls: Mapping[str, float]) -> Calibration:
+    """The calibration with each sensor's roll (found beforehand, e.g. by the rig learner)
+    recorded, so that applying it to the header's rig rolls the pose too."""
+    sensors = {sid: replace(c, roll_deg=rolls.get(sid, 0.0)) for sid, c in cal.sensors.items()}
+    return replace(cal, sensors=sensors)
 
 
 def check_plausible(report: CalibrationReport, rig: Rig, loso_mm: float | None = None,

@@ -34,9 +34,11 @@ from tracking.calibration import (
     fit_calibration,
     leave_one_spot_out,
     samples_from_frames,
+    with_rolls,
 )
 from tracking.frames import ZoneFrame
 from tracking.geometry import Rig
+from tracking.pipeline import Pipeline
 
 Pairs = list[dict[str, ZoneFrame | None]]
 
@@ -68,11 +70,24 @@ def register(sub: Any) -> None:
     parser.set_defaults(func=_calibrate)
 
 
+def _learned_rolls(rig: Rig, pairs: Sequence[tuple[float, dict[str, ZoneFrame | None]]]
+                   ) -> dict[str, float]:
+    """Each sensor's roll by 45 deg as the rig learner finds it over the recording's frames
+    (truth lines are not read)."""
+    pipeline = Pipeline(rig)
+    for t_s, frames in pairs:
+        pipeline.process(frames, t_s)
+    learned = pipeline.learned_rig
+    return {p.id: 0.0 if learned is None else learned.sensors[p.id].roll_deg
+            for p in rig.sensors}
+
+
 def _read(path: Path, every: int) -> tuple[Rig, list[dict[str, ZoneFrame | None]],
                                             list[ZoneFrame], list[tuple[float, float]],
-                                            dict[tuple[float, float], Pairs]]:
-    """The header's rig, the empty frame pairs, the target frames with their spots and the
-    frame pairs per spot."""
+                                            dict[tuple[float, float], Pairs],
+                                            list[tuple[float, dict[str, ZoneFrame | None]]]]:
+    """The header's rig, the empty frame pairs, the target frames with their spots, the
+    frame pairs per spot and every frame pair in time order."""
     try:
         rec = open_recording(path)
     except FileNotFoundError:
@@ -84,8 +99,10 @@ def _read(path: Path, every: int) -> tuple[Rig, list[dict[str, ZoneFrame | None]
     frames: list[ZoneFrame] = []
     spots: list[tuple[float, float]] = []
     by_spot: dict[tuple[float, float], Pairs] = {}
+    pairs: list[tuple[float, dict[str, ZoneFrame | None]]] = []
     try:
         for k, step in enumerate(paired_steps(reading(rec, "reading"), rec.header.sensor_ids)):
+            pairs.append((step.t_s, step.frames))
             t = step.truth
             if t is None or t.label is None or t.x_mm is None or t.y_mm is None:
                 empty.append(step.frames)
@@ -102,7 +119,7 @@ def _read(path: Path, every: int) -> tuple[Rig, list[dict[str, ZoneFrame | None]
         raise CliError(str(exc)) from None
     finally:
         rec.close()
-    return rig, empty, frames, spots, by_spot
+    return rig, empty, frames, spots, by_spot, pairs
 
 
 Estimate = Callable[[Calibration, Sequence[Mapping[str, ZoneFrame | None]]],
@@ -135,7 +152,13 @@ def _calibrate(args: argparse.Namespace) -> int:
         raise CliError(f"--every {args.every}: must be 1 or more")
     if args.out.exists() and not args.force:
         raise CliError(f"{args.out} exists; add --force to overwrite it")
-    rig, empty, frames, spots, by_spot = _read(args.file, args.every)
+    rig, empty, frames, spots, by_spot, pairs = _read(args.file, args.every)
+    # A sensor rolled by 45 or 135 deg in its bracket: the rig learner finds it from the
+    # frames alone (the target's diagonal band); the fit then runs on the rolled poses.
+    rolls = _learned_rolls(rig, pairs)
+    if any(rolls.values()):
+        rig = replace(rig, sensors=tuple(replace(p, roll_deg=p.roll_deg + rolls[p.id])
+                                         for p in rig.sensors))
     background = BackgroundModel()
     if empty:
         background.capture(empty)
@@ -160,7 +183,9 @@ def _calibrate(args: argparse.Namespace) -> int:
             loso = leave_one_spot_out(rig, samples, by_spot, fit, _estimator_run(rig, empty))
     loso_rms = math.sqrt(sum(v * v for v in loso.values()) / len(loso)) if loso else None
     lines = [f"{args.file}: {len(samples)} sensor frames at {len(set(spots))} known spots, "
-             f"{report.n_zones} target zones",
+             f"{report.n_zones} target zones"
+             + "".join(f"; {sid} rolled by {r:+.0f} deg (found from the frames)"
+                       for sid, r in rolls.items() if r),
              f"residual RMS before: {report.rms_before_mm:.2f} mm ({rig.distance_model} "
              f"model, header rig)",
              f"residual RMS after:  {report.rms_after_mm:.2f} mm ({report.best_model} model; "
@@ -193,7 +218,7 @@ def _calibrate(args: argparse.Namespace) -> int:
     problems = check_plausible(report, rig, loso_rms)
     if problems:
         raise CliError("calibration refused, nothing written: " + "; ".join(problems))
-    cal = replace(cal, loso_error_mm=loso_rms)
+    cal = with_rolls(replace(cal, loso_error_mm=loso_rms), rolls)
     write_calibration(args.out, cal, comments=[f"tof-tracker calibrate {args.file.name}",
                                                *lines[1:4]])
     print(f"wrote {args.out}")

@@ -273,7 +273,7 @@ _BUILDERS: dict[str, tuple[Lighting, float, Builder]] = {
     "spots-dark": ("dark", 50.0, _spots),
 }
 SCENARIOS: tuple[str, ...] = tuple(_BUILDERS)
-PAPER_SCENARIOS = ("paper-dark", "paper-room")
+PAPER_SCENARIOS = ("paper-dark", "paper-room", "spots-dark")
 
 
 def sensor_errors_for(seed: int, sensor_ids: tuple[str, ...] = ("left", "right")) -> Errors:
