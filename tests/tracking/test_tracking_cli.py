@@ -110,7 +110,8 @@ def test_calibrate_writes_a_toml_that_evaluate_applies(
 @pytest.fixture(scope="module")
 def spots_upside_down(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """spots-dark (5 s empty, five spots 8 s each) at 3 Hz, 4x4, on randomised rig 9 in the
-    ideal physics: its left sensor is mounted upside down, none of which the header says."""
+    ideal physics: both sensors sit in the paper's brackets rolled by 135 deg and the left
+    one is also mounted upside down (315 deg = -45), none of which the header says."""
     out = tmp_path_factory.mktemp("spots") / "spots.jsonl"
     assert main(["simulate", str(out), "--scenario", "spots-dark", "--hz", "3",
                  "--rig", "random", "--rig-seed", "9", "--seed", "9",
@@ -124,11 +125,16 @@ def test_calibrate_finds_the_orientation_and_scores_spots_left_out(
     capsys.readouterr()
     assert main(["calibrate", str(spots_upside_down), "--out", str(cal), "--every", "2"]) == 0
     out = capsys.readouterr().out
-    assert "left: zone grid upside down" in out and "right: zone grid upright" in out
+    first = out.splitlines()[0]
+    assert "left rolled by -45 deg" in first and "right rolled by -45 deg" in first
+    # -45 deg for the left (315 = 135 + 180), -45 deg with the grid turned by 180 for the
+    # right (135): the rolls found from the frames, the 180s by the orientation search.
+    assert "left: zone grid upright" in out and "right: zone grid upside down" in out
     loso = next(line for line in out.splitlines() if line.startswith("leave one spot out"))
     assert loso.count(" mm") == 6  # five spots and the RMS
     text = cal.read_text()
-    assert 'orientation = "upside_down"' in text and "loso_error_mm" in text
+    assert text.count("roll_deg = -45.0") == 2 and 'orientation = "upside_down"' in text
+    assert "loso_error_mm" in text
 
 
 def test_calibrate_refuses_mislabelled_spots_and_writes_nothing(
