@@ -924,7 +924,9 @@ class RigLearner:
                 # layout (one axis reversed) turns the chip's angle round, a 180 deg one
                 # (both) keeps it.
                 same = self._rows_reversed[j] == self._cols_reversed[j]
-                self._roll[j] = -(band if same else -band)
+                # ... relative to the roll the rig already has (a calibration may carry it).
+                offset = -(band if same else -band) - self.rig.sensors[j].roll_deg
+                self._roll[j] = (offset + 90.0) % 180.0 - 90.0
         sensors = {}
         for j in range(len(self._ids)):
             # The yaw in use moves only in steps of the yaw resolution: each change rebuilds
@@ -961,7 +963,8 @@ class RigLearner:
         if self._band[j] is None:
             return None
         layout = ZoneLayout(self._rows_reversed[j], self._cols_reversed[j])
-        total = self._roll[j] + (180.0 if layout.orientation == "upside_down" else 0.0)
+        total = self.rig.sensors[j].roll_deg + self._roll[j] \
+            + (180.0 if layout.orientation == "upside_down" else 0.0)
         total = (total + 180.0) % 360.0 - 180.0
         extra = " and mirrored = true" if layout.orientation in ("mirrored", "flipped") else ""
         return (f"sensor {self._ids[j]} looks rolled by {total:+.0f} deg "
