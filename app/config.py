@@ -27,6 +27,7 @@ from pydantic import (
 )
 from pydantic_settings import BaseSettings, EnvSettingsSource, SettingsConfigDict
 
+from app.integrations.mqtt_settings import MqttSettings
 from drivers.registers import FREQ_LIMITS_HZ
 from tracking.geometry import Rig, SensorPose
 
@@ -131,6 +132,9 @@ class Settings(BaseSettings):
                                   "default ~/.local/share/tof-tracker")
     log_level: Literal["debug", "info", "warning", "error"] = "info"
     log_format: Literal["text", "json"] = "text"
+    mqtt: MqttSettings = Field(default_factory=MqttSettings,
+                               description="MQTT publisher and Home Assistant discovery "
+                               "(docs/mqtt.md); off while mqtt.host is unset")
 
     @field_validator("resolution", mode="before")
     @classmethod
@@ -213,6 +217,8 @@ class Settings(BaseSettings):
         data = self.model_dump(mode="json")
         if self.auth_token is not None:
             data["auth_token"] = "***"
+        if self.mqtt.password is not None:
+            data["mqtt"]["password"] = "***"
         return data
 
 
@@ -304,7 +310,7 @@ def format_validation_error(exc: ValidationError, sources: Mapping[str, str]) ->
         field = ".".join(loc) if loc else ""
         msg = err["msg"].removeprefix("Value error, ")
         top = loc[0] if loc else ""
-        origin = sources.get(top)
+        origin = sources.get(".".join(loc[:2])) or sources.get(top)  # [mqtt] host: its own
         where = f" (from {origin})" if origin and origin != "default" else ""
         if err["type"] == "extra_forbidden":
             problems.append(f"{field}: unknown setting{where}; see tof-tracker.example.toml "
@@ -341,14 +347,22 @@ def load_settings(
     sources: dict[str, str] = {}
     for name, values in layers:
         for key, value in values.items():
-            merged[key] = value
+            if isinstance(value, dict) and isinstance(merged.get(key), dict):
+                # a table such as [mqtt]: TOF_TRACKER_MQTT__PORT overrides the file's port
+                # and keeps its host
+                merged[key] = {**merged[key], **value}
+            else:
+                merged[key] = value
             sources[key] = name
+            if isinstance(value, dict):
+                sources.update({f"{key}.{sub}": name for sub in value})
     _apply_baseline(merged, sources)
     try:
         settings = Settings.model_validate(merged)
     except ValidationError as exc:
         raise ConfigError(format_validation_error(exc, sources)) from None
     full = {name: sources.get(name, "default") for name in Settings.model_fields}
+    full.update({k: v for k, v in sources.items() if "." in k})
     if "baseline_mm" in sources and "sensors" not in sources:
         full["sensors"] = "default (right sensor placed at baseline_mm)"
     return LoadedSettings(settings=settings, sources=full, config_file=path)

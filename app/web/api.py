@@ -9,6 +9,7 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field
 
 from app import __version__
+from app.integrations.service_bridge import OFF_HEALTH
 from app.service.control import ControlError, Controller
 from app.web import serialize
 from app.web.auth import require_token
@@ -64,6 +65,8 @@ class HealthOut(BaseModel):
     ws_clients: int
     recording: dict[str, Any] | None = None
     uptime_s: float
+    mqtt: dict[str, Any] = Field(default_factory=dict, description="MQTT connection "
+                                 "(docs/mqtt.md): enabled, state, broker, last_error, ...")
 
 
 class GridOut(BaseModel):
@@ -174,6 +177,7 @@ async def get_health(request: Request, response: Response) -> Any:
         "sensors": {sid: serialize.sensor_health(h) for sid, h in health.items()},
         "viser_port": svc.viser_port, "ws_clients": svc.ws_clients,
         "recording": svc.controller.recording, "uptime_s": round(svc.uptime_s(), 1),
+        "mqtt": OFF_HEALTH if svc.mqtt is None else svc.mqtt.health(),
     }
 
 

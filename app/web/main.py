@@ -26,6 +26,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from app import __version__
 from app.config import Settings
+from app.integrations.service_bridge import build_publisher
 from app.service.acquisition import Acquisition, Backoff
 from app.service.control import Controller
 from app.service.hub import Hub
@@ -75,6 +76,7 @@ class Service:
                                        metrics=self.metrics, pipeline_factory=factory,
                                        background=background, backoff=backoff)
         self.controller = Controller(self.acquisition, self.store)
+        self.mqtt = build_publisher(settings, list(self.acquisition.runners), self.controller)
         self.scene3d: Any = None
         self.ws_clients = 0
         self.ws_admission = RateLimit(ADMISSION_RATE_HZ, ADMISSION_BURST)
@@ -110,6 +112,9 @@ class Service:
             log.warning("SIMULATED rig: positions come from the simulator (emulated chips), "
                         "not from real sensors")
         self.acquisition.start()
+        if self.mqtt is not None:
+            self.hub.add_listener(self.mqtt.on_snapshot)
+            self.mqtt.start()
         if self.enable_3d:
             await self._start_scene3d()
 
@@ -131,6 +136,8 @@ class Service:
         log.info("3D scene on port %s", scene.port)
 
     async def stop(self) -> None:
+        if self.mqtt is not None:  # first, so 'offline' goes out while all else still runs
+            await self.mqtt.stop()
         await self.controller.close()
         await self.acquisition.stop()
         if self.scene3d is not None:

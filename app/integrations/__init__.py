@@ -1,0 +1,1 @@
+"""Connections from the service to other systems (MQTT, Home Assistant discovery)."""

@@ -1,0 +1,43 @@
+"""Wires the MQTT publisher into the service: device identity, controls, zones, health."""
+
+from __future__ import annotations
+
+import socket
+from collections.abc import Sequence
+from typing import Any
+
+from app import __version__
+from app.config import Settings
+from app.integrations.commands import Controls
+from app.integrations.discovery import Device
+from app.integrations.mqtt import MqttPublisher
+from app.integrations.zone_feed import ZoneFeed
+
+WILDCARD_HOSTS = {"0.0.0.0", "::", ""}
+OFF_HEALTH: dict[str, Any] = {"enabled": False, "state": "off"}
+"""The ``mqtt`` entry of ``/api/health`` while ``mqtt.host`` is unset."""
+
+
+def dashboard_url(settings: Settings) -> str:
+    """Where Home Assistant's "Visit" link should go: the configured URL, else this host."""
+    if settings.mqtt.dashboard_url:
+        return settings.mqtt.dashboard_url
+    host = settings.host
+    if host in WILDCARD_HOSTS:
+        host = socket.gethostname()
+    if ":" in host:
+        host = f"[{host}]"
+    return f"http://{host}:{settings.port}/"
+
+
+def build_publisher(settings: Settings, sensor_ids: Sequence[str], controls: Controls,
+                    zones: ZoneFeed | None = None) -> MqttPublisher | None:
+    """The service's publisher, or None when MQTT is off."""
+    mqtt = settings.mqtt
+    if not mqtt.enabled:
+        return None
+    device = Device(node_id=mqtt.node_id,
+                    name=mqtt.device_name or f"ToF tracker {mqtt.node_id}",
+                    sw_version=__version__, configuration_url=dashboard_url(settings),
+                    sensor_count=len(sensor_ids))
+    return MqttPublisher(mqtt, device, sensor_ids, zones=zones, controls=controls)
