@@ -116,6 +116,7 @@ class MqttPublisher:
         self._task: asyncio.Task[None] | None = None
         self._tls: ssl.SSLContext | None = None
         self._last_logged: str | None = None
+        self._in_flight: Message | None = None
         if zones is not None:
             self._zones = {z.id: z for z in zones.zone_states()}
         self._publish_configs()
@@ -268,7 +269,7 @@ class MqttPublisher:
     async def _connect_and_serve(self) -> None:
         client = self._new_client()
         try:
-            await client.__aenter__()
+            await _connect(client)
         except BaseException as exc:
             _force_close(client)
             if isinstance(exc, aiomqtt.MqttError):
@@ -313,7 +314,7 @@ class MqttPublisher:
 
     async def _send_loop(self, client: aiomqtt.Client) -> None:
         while True:
-            message = await self.outbox.get()
+            message = self._in_flight = await self.outbox.get()
             try:
                 await client.publish(message.topic, message.payload, qos=message.qos,
                                      retain=message.retain, timeout=PUBLISH_TIMEOUT_S)
@@ -324,6 +325,8 @@ class MqttPublisher:
                         f"the broker did not acknowledge a message within "
                         f"{PUBLISH_TIMEOUT_S:g} s (slow or hung broker)") from None
                 raise
+            finally:
+                self._in_flight = None
             self.status.published += 1
 
     async def _receive_loop(self, client: aiomqtt.Client) -> None:
@@ -408,6 +411,9 @@ class MqttPublisher:
                                   "mqtt.ca_file (the CA that signed the broker's certificate), "
                                   "that mqtt.host is a name in that certificate, and that the "
                                   "port is the broker's TLS listener")
+        if "closed the connection" in text:
+            return "unreachable", (f"the broker at {s.broker} {text}" + (
+                "; is this its TLS port? then set mqtt.tls = true" if not s.tls else ""))
         if "timed out" in text:
             return "unreachable", (f"the broker at {s.broker} did not answer within "
                                    f"{CONNECT_TIMEOUT_S:g} s")
@@ -432,13 +438,52 @@ class MqttPublisher:
             "connects": st.connects,
             "published": st.published,
             "replaced": self.outbox.replaced,
-            "pending": len(self.outbox),
+            "pending": self.pending,
         }
+
+    @property
+    def pending(self) -> int:
+        """Messages not yet acknowledged by the broker (queued plus the one in flight)."""
+        return len(self.outbox) + (self._in_flight is not None)
 
 
 def _lost_message(broker: str, exc: BaseException) -> str:
     text = str(exc) or type(exc).__name__
     return f"lost the connection to the broker at {broker}: {text}"
+
+
+async def _connect(client: aiomqtt.Client) -> None:
+    """``client.__aenter__()``, failing at once when the broker drops the connection.
+
+    aiomqtt ignores a disconnect that comes before the CONNACK (e.g. plain MQTT sent to a
+    TLS listener, or a broker out of connections) and would wait for its full timeout;
+    paho's own disconnect callback, chained here, says so at once.
+    """
+    loop = asyncio.get_running_loop()
+    dropped = asyncio.Event()
+    paho = client._client
+    aiomqtt_callback = paho.on_disconnect
+
+    def on_disconnect(*args: Any) -> None:
+        if aiomqtt_callback is not None:
+            aiomqtt_callback(*args)
+        loop.call_soon_threadsafe(dropped.set)
+
+    paho.on_disconnect = on_disconnect
+    connecting = asyncio.ensure_future(client.__aenter__())
+    watching = asyncio.ensure_future(dropped.wait())
+    try:
+        await asyncio.wait({connecting, watching}, return_when=asyncio.FIRST_COMPLETED)
+        if connecting.done():
+            connecting.result()
+            return
+        raise aiomqtt.MqttError("closed the connection before accepting it")
+    finally:
+        watching.cancel()
+        if not connecting.done():
+            connecting.cancel()
+            with contextlib.suppress(BaseException):
+                await connecting
 
 
 def _force_close(client: aiomqtt.Client) -> None:

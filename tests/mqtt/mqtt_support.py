@@ -218,6 +218,16 @@ async def wait_state(pub: MqttPublisher, state: str, timeout_s: float = 10.0) ->
         await asyncio.sleep(0.02)
 
 
+async def wait_flushed(pub: MqttPublisher, timeout_s: float = 10.0) -> None:
+    """Until the publisher is connected and the broker acknowledged everything queued."""
+    await wait_state(pub, "connected", timeout_s)
+    deadline = asyncio.get_running_loop().time() + timeout_s
+    while pub.pending or pub.status.state != "connected":
+        if asyncio.get_running_loop().time() > deadline:
+            raise AssertionError(f"{pub.pending} messages still pending")
+        await asyncio.sleep(0.02)
+
+
 def circle(t_s: float) -> tuple[float, float]:
     """A target walking a 300 mm circle in 6 s (50 mm per frame at 15 Hz at most)."""
     return (470.0 + 300.0 * math.cos(t_s), 500.0 + 300.0 * math.sin(t_s))
