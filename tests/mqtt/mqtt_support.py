@@ -8,20 +8,25 @@ import datetime as dt
 import ipaddress
 import json
 import math
+import os
+import signal
+import subprocess
+import sys
 import threading
 import time
-from collections.abc import AsyncIterator, Callable
+from collections.abc import AsyncIterator, Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import httpx
 import paho.mqtt.client as paho
 from cryptography import x509
 from cryptography.hazmat.primitives import hashes, serialization
 from cryptography.hazmat.primitives.asymmetric import ec
 from cryptography.x509.oid import NameOID
 
-from app.benchmarks.mosquitto import TlsFiles
+from app.benchmarks.mosquitto import TlsFiles, free_port
 from app.integrations.commands import Controls
 from app.integrations.discovery import Device
 from app.integrations.mqtt import MqttPublisher
@@ -271,3 +276,38 @@ class SnapshotMaker:
         return Snapshot(seq=self.seq, t_s=t_s, wall_time=time.time(), mode="sim", rig=self.rig,
                         frames=dict.fromkeys(self.sensor_ids), health=health, result=result,
                         paused=paused, meta={"estimator": estimator})
+
+
+@contextlib.contextmanager
+def serve_process(tmp_path: Path, broker_port: int, node_id: str,
+                  *extra_env: tuple[str, str]) -> Iterator[tuple[subprocess.Popen[str], str]]:
+    """``tof-tracker serve --sim --no-3d`` with MQTT set by environment, in its own process
+    group; yields (process, base URL) once healthy. Whatever is left is killed on exit."""
+    http_port = free_port()
+    env = {k: v for k, v in os.environ.items() if not k.startswith("TOF_TRACKER_")}
+    env.update({"TOF_TRACKER_MQTT__HOST": "127.0.0.1",
+                "TOF_TRACKER_MQTT__PORT": str(broker_port),
+                "TOF_TRACKER_MQTT__NODE_ID": node_id, **dict(extra_env)})
+    proc = subprocess.Popen([sys.executable, "-m", "app", "serve", "--sim", "--no-3d",
+                             "--port", str(http_port), "--data-dir", str(tmp_path / "data")],
+                            env=env, cwd=tmp_path, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, start_new_session=True)
+    base = f"http://127.0.0.1:{http_port}"
+    try:
+        deadline = time.monotonic() + 40
+        while True:
+            assert proc.poll() is None, proc.stdout.read() if proc.stdout else ""
+            with contextlib.suppress(httpx.HTTPError):
+                if httpx.get(f"{base}/api/health", timeout=1).status_code == 200:
+                    break
+            assert time.monotonic() < deadline, "serve did not become healthy in 40 s"
+            time.sleep(0.2)
+        yield proc, base
+    finally:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGTERM)
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                proc.wait(timeout=15)
+        with contextlib.suppress(ProcessLookupError):
+            os.killpg(proc.pid, signal.SIGKILL)  # the group we started: the sim's child too
+        proc.communicate(timeout=5)
