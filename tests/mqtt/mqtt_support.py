@@ -7,7 +7,6 @@ import contextlib
 import datetime as dt
 import ipaddress
 import json
-import math
 import os
 import signal
 import subprocess
@@ -32,10 +31,6 @@ from app.integrations.discovery import Device
 from app.integrations.mqtt import MqttPublisher
 from app.integrations.mqtt_settings import MqttSettings
 from app.integrations.zone_feed import ZoneFeed
-from app.service.hub import Hub
-from app.service.snapshot import SensorHealth, Snapshot
-from tracking.geometry import Rig
-from tracking.result import TrackResult
 
 PASSWORD = "correct-horse-battery"
 
@@ -231,51 +226,6 @@ async def wait_flushed(pub: MqttPublisher, timeout_s: float = 10.0) -> None:
         if asyncio.get_running_loop().time() > deadline:
             raise AssertionError(f"{pub.pending} messages still pending")
         await asyncio.sleep(0.02)
-
-
-def circle(t_s: float) -> tuple[float, float]:
-    """A target walking a 300 mm circle in 6 s (50 mm per frame at 15 Hz at most)."""
-    return (470.0 + 300.0 * math.cos(t_s), 500.0 + 300.0 * math.sin(t_s))
-
-
-async def feed(hub: Hub, maker: SnapshotMaker, seconds: float, hz: float = 15.0,
-               path: Callable[[float], tuple[float, float] | None] = circle) -> int:
-    """Publish snapshots into ``hub`` at ``hz`` for ``seconds``, as the acquisition does."""
-    loop = asyncio.get_running_loop()
-    start = loop.time()
-    n = 0
-    while (now := loop.time()) - start < seconds:
-        hub.publish(maker.make(now, path(now - start)))
-        n += 1
-        await asyncio.sleep(max(0.0, start + n / hz - loop.time()))
-    return n
-
-
-class SnapshotMaker:
-    """Snapshots as the acquisition publishes them, for a target the test moves."""
-
-    def __init__(self, rig: Rig, sensor_ids: tuple[str, ...] = ("left", "right")) -> None:
-        self.rig = rig
-        self.sensor_ids = sensor_ids
-        self.seq = 0
-        self.frames = 0
-
-    def make(self, t_s: float, xy_mm: tuple[float, float] | None, *,
-             sensor_state: str = "ok", paused: bool = False,
-             estimator: str = "best") -> Snapshot:
-        self.seq += 1
-        self.frames += 1
-        if xy_mm is None:
-            result = TrackResult.no_target(t_s, estimator)
-        else:
-            result = TrackResult(t_s=t_s, estimator=estimator, valid=True, x_mm=xy_mm[0],
-                                 y_mm=xy_mm[1], sigma_mm=5.0, quality=0.9)
-        health = {sid: SensorHealth(sensor_id=sid, state=sensor_state,  # type: ignore[arg-type]
-                                    frames=self.frames, last_frame_age_s=0.01)
-                  for sid in self.sensor_ids}
-        return Snapshot(seq=self.seq, t_s=t_s, wall_time=time.time(), mode="sim", rig=self.rig,
-                        frames=dict.fromkeys(self.sensor_ids), health=health, result=result,
-                        paused=paused, meta={"estimator": estimator})
 
 
 @contextlib.contextmanager

@@ -10,9 +10,7 @@ from typing import Any
 
 from mqtt_support import (
     Received,
-    SnapshotMaker,
     Subscriber,
-    feed,
     mqtt_settings,
     retained,
     running,
@@ -20,6 +18,7 @@ from mqtt_support import (
 )
 
 from app.benchmarks.mosquitto import Mosquitto
+from app.benchmarks.snapshot_feed import SnapshotMaker, feed
 from app.integrations.zone_feed import ZoneState
 from app.service.hub import Hub
 from tracking.geometry import Rig
@@ -133,7 +132,7 @@ async def test_states_arrive_at_the_configured_rate(broker: Mosquitto, rig: Rig)
             await wait_state(pub, "connected")
             hub = Hub()
             hub.add_listener(pub.on_snapshot)
-            sent = await feed(hub, SnapshotMaker(rig), 5.0)  # moving 45-60 mm a frame
+            sent = await feed(hub, SnapshotMaker(rig), 5.0)  # 300 mm/s: 150 mm between allowed sends
             await asyncio.sleep(0.3)
         positions = sub.on("tof-tracker/rig-a/position")
     assert sent >= 70

@@ -9,9 +9,7 @@ from pathlib import Path
 import pytest
 from mqtt_support import (
     PASSWORD,
-    SnapshotMaker,
     Subscriber,
-    feed,
     mqtt_settings,
     retained,
     running,
@@ -20,6 +18,7 @@ from mqtt_support import (
 )
 
 from app.benchmarks.mosquitto import Mosquitto, TlsFiles, free_port
+from app.benchmarks.snapshot_feed import SnapshotMaker, feed
 from app.integrations.outbox import MAX_TOPICS
 from app.service.hub import Hub
 from tracking.geometry import Rig
