@@ -40,6 +40,12 @@ def _show(args: argparse.Namespace) -> int:
             for sensor in value:
                 print("  - " + ", ".join(f"{k}={_fmt(k, v)}" for k, v in sensor.items()))
             continue
+        if isinstance(value, dict):  # a table such as [mqtt]: each key with its own source
+            print(f"[{key}]")
+            for sub, item in value.items():
+                origin = loaded.sources.get(f"{key}.{sub}", "default")
+                print(f"  {sub} = {json.dumps(item)}  # {origin}")
+            continue
         print(f"{key} = {json.dumps(value)}  # {source}")
     return 0
 

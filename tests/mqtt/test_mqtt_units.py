@@ -8,6 +8,7 @@ from pathlib import Path
 
 import pytest
 
+from app.cli import main
 from app.config import ConfigError, load_settings
 from app.integrations.mqtt_settings import MqttSettings, slugify
 from app.integrations.outbox import Message, Outbox
@@ -172,3 +173,26 @@ def test_bad_mqtt_settings_are_one_clear_line(values: dict[str, object], message
 def test_mqtt_is_off_without_a_host() -> None:
     settings = load_settings({}, use_env=False, search_default_files=False).settings
     assert not settings.mqtt.enabled
+
+
+def test_config_show_names_each_mqtt_key_and_where_it_came_from(
+        tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
+        capsys: pytest.CaptureFixture[str]) -> None:
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[mqtt]\nhost = "broker.lan"\nusername = "rig"\n')
+    monkeypatch.setenv("TOF_TRACKER_MQTT__PASSWORD", "hunter2")
+    assert main(["config", "show", "--config", str(cfg)]) == 0
+    out = capsys.readouterr().out
+    assert "[mqtt]" in out
+    assert f'  host = "broker.lan"  # {cfg}' in out
+    assert '  password = "***"  # environment' in out and "hunter2" not in out
+    assert "  port = 1883  # default" in out
+
+
+def test_a_bad_mqtt_env_var_is_a_one_line_cli_error(
+        monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
+    monkeypatch.setenv("TOF_TRACKER_MQTT__PORT", "eighteen")
+    assert main(["config", "show"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["tof-tracker: config error: mqtt.port = 'eighteen': Input should be a "
+                   "valid integer, unable to parse string as an integer (from environment)"]
