@@ -42,6 +42,8 @@ from tracking.geometry import Rig, SensorPose
 
 RIGS = 10
 SNAPSHOT_HZ = 15.0
+NO_BROKER: Figures = {"skipped": f"{mosquitto.MOSQUITTO} not installed (apt-get install "
+                      "mosquitto)"}
 
 
 def _rig() -> Rig:
@@ -155,7 +157,7 @@ def _listener_cost() -> Figures:
 def bench_publish(options: BenchOptions) -> Figures:
     """One rig's MQTT publishing at the default rate: listener cost, CPU, messages/s."""
     if not mosquitto.available():
-        return {"skipped": f"{mosquitto.MOSQUITTO} not installed (apt-get install mosquitto)"}
+        return NO_BROKER
     seconds = options.seconds or (2.0 if options.quick else 5.0)
     me = psutil.Process()
     out: Figures = {"on_snapshot_us": _listener_cost(), "snapshot_hz": SNAPSHOT_HZ,
@@ -206,7 +208,7 @@ def bench_publish(options: BenchOptions) -> Figures:
 def bench_ten_rigs(options: BenchOptions) -> Figures:
     """Ten rigs' publishers on one mosquitto: delivered rate, latency, CPU, restart."""
     if not mosquitto.available():
-        return {"skipped": f"{mosquitto.MOSQUITTO} not installed (apt-get install mosquitto)"}
+        return NO_BROKER
     seconds = options.seconds or (3.0 if options.quick else 10.0)
     me = psutil.Process()
     with tempfile.TemporaryDirectory() as tmp, mosquitto.Mosquitto(Path(tmp)) as broker:
