@@ -53,6 +53,8 @@ CONNECT_TIMEOUT_S = 10.0
 """TCP connect plus CONNACK."""
 GOODBYE_TIMEOUT_S = 2.0
 """How long a clean stop waits to publish ``offline`` and disconnect."""
+DROP_GRACE_S = 0.5
+"""After paho reports a drop during a connect, how long the connect may still fail on its own."""
 MAX_INCOMING = 256
 """Messages received but not yet handled (HA status, commands); more are discarded."""
 AUTH_REASONS = frozenset({4, 5, 134, 135})
@@ -474,6 +476,8 @@ async def _connect(client: aiomqtt.Client) -> None:
     watching = asyncio.ensure_future(dropped.wait())
     try:
         await asyncio.wait({connecting, watching}, return_when=asyncio.FIRST_COMPLETED)
+        if not connecting.done():  # paho also reports a failed TCP connect as a disconnect:
+            await asyncio.wait({connecting}, timeout=DROP_GRACE_S)  # let that error surface
         if connecting.done():
             connecting.result()
             return
