@@ -25,7 +25,9 @@ function show(el, mqtt) {
 async function poll(el) {
   try {
     const res = await fetch("/api/health", { cache: "no-store" });
-    show(el, (await res.json()).mqtt);
+    const mqtt = (await res.json()).mqtt;
+    show(el, mqtt);
+    if (mqtt && !mqtt.enabled) return; // off until the service restarts with mqtt.host set
   } catch (err) {
     // the WebSocket status already says the server is unreachable
   }
