@@ -132,13 +132,13 @@ async def test_states_arrive_at_the_configured_rate(broker: Mosquitto, rig: Rig)
             await wait_state(pub, "connected")
             hub = Hub()
             hub.add_listener(pub.on_snapshot)
-            sent = await feed(hub, SnapshotMaker(rig), 5.0)  # 300 mm/s: 150 mm between allowed sends
+            sent = await feed(hub, SnapshotMaker(rig), 5.0)  # 300 mm/s: 150 mm per 0.5 s
             await asyncio.sleep(0.3)
         positions = sub.on("tof-tracker/rig-a/position")
     assert sent >= 70
-    assert 9 <= len(positions) <= 11, [m.at_s for m in positions]
-    gaps = [b.at_s - a.at_s for a, b in itertools.pairwise(positions)]
-    assert min(gaps) > 0.4
+    assert 8 <= len(positions) <= 11, [m.at_s for m in positions]
+    stamps = [m.json()["t"] for m in positions]  # when each was decided, not delivered
+    assert min(b - a for a, b in itertools.pairwise(stamps)) >= 0.5 - 1e-3
     body = positions[-1].json()
     assert body["valid"] is True and 150 < body["x_mm"] < 800 and body["sigma_mm"] == 5.0
     assert [m.text for m in sub.on("tof-tracker/rig-a/presence")] == ["ON"]

@@ -78,7 +78,7 @@ async def test_a_broker_that_is_not_there_at_start_is_found_later(tmp_path: Path
         late = Mosquitto(tmp_path / "late", port=port)
         await asyncio.to_thread(late.start)
         try:
-            await wait_state(pub, "connected", timeout_s=10)
+            await wait_flushed(pub)
             held = await _held(port)
             assert held["tof-tracker/rig-a/availability"] == "online" and CONFIG_X in held
         finally:

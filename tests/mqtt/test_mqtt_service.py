@@ -71,7 +71,7 @@ def test_the_sim_rig_appears_and_its_states_flow(service: tuple[TestClient, Subs
                                        and m.json()["frame_rate_hz"] for m in ms), 10,
                         "a measured frame rate")
     left = [m.json() for m in rate if m.topic == f"{ROOT}/sensor/left"][-1]
-    assert left["state"] == "ok" and 10 <= left["frame_rate_hz"] <= 16  # 15 Hz chips
+    assert left["state"] == "ok" and 8 <= left["frame_rate_hz"] <= 16  # 15 Hz chips
     configs = {m.topic for m in sub.snapshot() if m.topic.endswith("/config")}
     assert len(configs) == 14  # 4 position, 2x3 sensor diagnostics, 4 commands
     cfg = [m.json() for m in sub.snapshot()

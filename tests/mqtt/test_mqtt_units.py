@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import itertools
 import json
+import logging
+from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
@@ -175,6 +177,17 @@ def test_mqtt_is_off_without_a_host() -> None:
     assert not settings.mqtt.enabled
 
 
+@pytest.fixture
+def restore_logging() -> Iterator[None]:
+    """``main()`` installs a log handler on the captured stderr; remove it afterwards."""
+    root = logging.getLogger()
+    handlers, level = list(root.handlers), root.level
+    yield
+    root.handlers[:] = handlers
+    root.setLevel(level)
+
+
+@pytest.mark.usefixtures("restore_logging")
 def test_config_show_names_each_mqtt_key_and_where_it_came_from(
         tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
         capsys: pytest.CaptureFixture[str]) -> None:
@@ -189,6 +202,7 @@ def test_config_show_names_each_mqtt_key_and_where_it_came_from(
     assert "  port = 1883  # default" in out
 
 
+@pytest.mark.usefixtures("restore_logging")
 def test_a_bad_mqtt_env_var_is_a_one_line_cli_error(
         monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str]) -> None:
     monkeypatch.setenv("TOF_TRACKER_MQTT__PORT", "eighteen")
