@@ -28,6 +28,7 @@ from typing import Any
 import aiomqtt
 import orjson
 
+from app.integrations import connection
 from app.integrations.commands import CommandHandler, Controls
 from app.integrations.discovery import OFFLINE, ONLINE, Device, Discovery, EntityConfig
 from app.integrations.mqtt_settings import MqttSettings
@@ -49,16 +50,8 @@ log = logging.getLogger(__name__)
 
 PUBLISH_TIMEOUT_S = 5.0
 """A broker that does not acknowledge a message within this long is treated as hung."""
-CONNECT_TIMEOUT_S = 10.0
-"""TCP connect plus CONNACK."""
 GOODBYE_TIMEOUT_S = 2.0
 """How long a clean stop waits to publish ``offline`` and disconnect."""
-DROP_GRACE_S = 0.5
-"""After paho reports a drop during a connect, how long the connect may still fail on its own."""
-MAX_INCOMING = 256
-"""Messages received but not yet handled (HA status, commands); more are discarded."""
-AUTH_REASONS = frozenset({4, 5, 134, 135})
-"""CONNACK codes for bad credentials / not authorised (MQTT 3.1.1 and 5)."""
 
 
 @dataclass
@@ -75,14 +68,6 @@ class MqttStatus:
     failures: int = 0
     """Consecutive failed attempts (the backoff's exponent)."""
     published: int = 0
-
-
-class _ConnectFailed(Exception):
-    """Connecting failed; ``state`` says how (auth_failed, tls_failed, unreachable)."""
-
-    def __init__(self, state: str, message: str) -> None:
-        super().__init__(message)
-        self.state = state
 
 
 class MqttPublisher:
@@ -129,9 +114,7 @@ class MqttPublisher:
 
     def start(self) -> None:
         """Start the connection task (call from the running loop)."""
-        if self.settings.tls:
-            ca = None if self.settings.ca_file is None else str(self.settings.ca_file)
-            self._tls = ssl.create_default_context(cafile=ca)
+        self._tls = connection.tls_context(self.settings)
         self._task = asyncio.create_task(self._run(), name=f"mqtt-{self.topics.node_id}")
 
     async def stop(self) -> None:
@@ -242,10 +225,10 @@ class MqttPublisher:
                 await self._connect_and_serve()
             except asyncio.CancelledError:
                 raise
-            except _ConnectFailed as exc:
+            except connection.ConnectFailed as exc:
                 self._failed(exc.state, str(exc))
             except Exception as exc:  # a lost or hung connection: never fatal
-                self._failed("reconnecting", _lost_message(self.settings.broker, exc))
+                self._failed("reconnecting", connection.lost_message(self.settings.broker, exc))
             if self._stop.is_set():
                 break
             delay = self._backoff.delay_s(max(1, self.status.failures))
@@ -256,35 +239,17 @@ class MqttPublisher:
                     await self._stop.wait()
             self.status.retry_at_s = None
 
-    def _new_client(self) -> aiomqtt.Client:
-        s = self.settings
-        assert s.host is not None
-        return aiomqtt.Client(
-            s.host, s.port, username=s.username,
-            password=None if s.password is None else s.password.get_secret_value(),
-            identifier=f"tof-tracker-{s.node_id}",
-            will=aiomqtt.Will(self.topics.availability, OFFLINE, qos=1, retain=True),
-            keepalive=s.keepalive_s, timeout=CONNECT_TIMEOUT_S, tls_context=self._tls,
-            max_queued_incoming_messages=MAX_INCOMING,
-            logger=logging.getLogger(f"{__name__}.client"))
-
     async def _connect_and_serve(self) -> None:
-        client = self._new_client()
-        try:
-            await _connect(client)
-        except BaseException as exc:
-            _force_close(client)
-            if isinstance(exc, aiomqtt.MqttError):
-                raise _ConnectFailed(*self._connect_failure(exc)) from None
-            raise
+        conn = connection.new_client(self.settings, self.topics.availability, OFFLINE, self._tls)
+        await connection.connect(conn, self.settings)
         try:
             self._connected()
-            await self._session(client)
+            await self._session(conn)
         finally:
             with contextlib.suppress(Exception, asyncio.CancelledError):
                 async with asyncio.timeout(GOODBYE_TIMEOUT_S):
-                    await client.__aexit__(None, None, None)
-            _force_close(client)
+                    await conn.__aexit__(None, None, None)
+            connection.force_close(conn)
             self.status.connected_since = None
 
     async def _session(self, client: aiomqtt.Client) -> None:
@@ -395,32 +360,6 @@ class MqttPublisher:
         else:
             log.debug("MQTT: %s (attempt %d)", message, st.attempts)
 
-    def _connect_failure(self, exc: aiomqtt.MqttError) -> tuple[str, str]:
-        s = self.settings
-        text = str(exc)
-        rc = getattr(exc, "rc", None)
-        code = getattr(rc, "value", rc)
-        if isinstance(exc, aiomqtt.MqttCodeError) and code in AUTH_REASONS:
-            if s.username is None:
-                return "auth_failed", (f"the broker at {s.broker} refused the connection "
-                                       f"({text}); it needs a login: set mqtt.username and "
-                                       "mqtt.password")
-            return "auth_failed", (f"the broker at {s.broker} refused the login of user "
-                                   f"{s.username!r} ({text}); check mqtt.username and "
-                                   "mqtt.password")
-        if "SSL" in text or "certificate" in text.lower():
-            return "tls_failed", (f"TLS with the broker at {s.broker} failed ({text}); check "
-                                  "mqtt.ca_file (the CA that signed the broker's certificate), "
-                                  "that mqtt.host is a name in that certificate, and that the "
-                                  "port is the broker's TLS listener")
-        if "closed the connection" in text:
-            return "unreachable", (f"the broker at {s.broker} {text}" + (
-                "; is this its TLS port? then set mqtt.tls = true" if not s.tls else ""))
-        if "timed out" in text:
-            return "unreachable", (f"the broker at {s.broker} did not answer within "
-                                   f"{CONNECT_TIMEOUT_S:g} s")
-        return "unreachable", f"cannot reach the broker at {s.broker} ({text})"
-
     def health(self) -> dict[str, Any]:
         """The ``mqtt`` entry of ``/api/health``."""
         st = self.status
@@ -449,53 +388,3 @@ class MqttPublisher:
         return len(self.outbox) + (self._in_flight is not None)
 
 
-def _lost_message(broker: str, exc: BaseException) -> str:
-    text = str(exc) or type(exc).__name__
-    return f"lost the connection to the broker at {broker}: {text}"
-
-
-async def _connect(client: aiomqtt.Client) -> None:
-    """``client.__aenter__()``, failing at once when the broker drops the connection.
-
-    aiomqtt ignores a disconnect that comes before the CONNACK (e.g. plain MQTT sent to a
-    TLS listener, or a broker out of connections) and would wait for its full timeout;
-    paho's own disconnect callback, chained here, says so at once.
-    """
-    loop = asyncio.get_running_loop()
-    dropped = asyncio.Event()
-    paho = client._client
-    aiomqtt_callback = paho.on_disconnect
-
-    def on_disconnect(*args: Any) -> None:
-        if aiomqtt_callback is not None:
-            aiomqtt_callback(*args)
-        loop.call_soon_threadsafe(dropped.set)
-
-    paho.on_disconnect = on_disconnect
-    connecting = asyncio.ensure_future(client.__aenter__())
-    watching = asyncio.ensure_future(dropped.wait())
-    try:
-        await asyncio.wait({connecting, watching}, return_when=asyncio.FIRST_COMPLETED)
-        if not connecting.done():  # paho also reports a failed TCP connect as a disconnect:
-            await asyncio.wait({connecting}, timeout=DROP_GRACE_S)  # let that error surface
-        if connecting.done():
-            connecting.result()
-            return
-        raise aiomqtt.MqttError("closed the connection before accepting it")
-    finally:
-        watching.cancel()
-        if not connecting.done():
-            connecting.cancel()
-            with contextlib.suppress(BaseException):
-                await connecting
-
-
-def _force_close(client: aiomqtt.Client) -> None:
-    """Close the socket of a connection that failed half-way.
-
-    aiomqtt leaves the socket of a connect that timed out (or of a hung connection it
-    could not disconnect) open and watched by the event loop; paho's ``_sock_close`` is
-    the one call that closes it and unregisters it from the loop.
-    """
-    with contextlib.suppress(Exception):
-        client._client._sock_close()
