@@ -6,11 +6,14 @@ import socket
 from collections.abc import Sequence
 from typing import Any
 
+from prometheus_client import CollectorRegistry
+
 from app import __version__
 from app.config import Settings
 from app.integrations.commands import Controls
 from app.integrations.discovery import Device
 from app.integrations.mqtt import MqttPublisher
+from app.integrations.mqtt_metrics import MqttCollector
 from app.integrations.zone_feed import ZoneFeed
 
 WILDCARD_HOSTS = {"0.0.0.0", "::", ""}
@@ -31,8 +34,9 @@ def dashboard_url(settings: Settings) -> str:
 
 
 def build_publisher(settings: Settings, sensor_ids: Sequence[str], controls: Controls,
-                    zones: ZoneFeed | None = None) -> MqttPublisher | None:
-    """The service's publisher, or None when MQTT is off."""
+                    zones: ZoneFeed | None = None,
+                    metrics: CollectorRegistry | None = None) -> MqttPublisher | None:
+    """The service's publisher (its figures in ``metrics``), or None when MQTT is off."""
     mqtt = settings.mqtt
     if not mqtt.enabled:
         return None
@@ -40,4 +44,7 @@ def build_publisher(settings: Settings, sensor_ids: Sequence[str], controls: Con
                     name=mqtt.device_name or f"ToF tracker {mqtt.node_id}",
                     sw_version=__version__, configuration_url=dashboard_url(settings),
                     sensor_count=len(sensor_ids))
-    return MqttPublisher(mqtt, device, sensor_ids, zones=zones, controls=controls)
+    publisher = MqttPublisher(mqtt, device, sensor_ids, zones=zones, controls=controls)
+    if metrics is not None:
+        metrics.register(MqttCollector(publisher))
+    return publisher

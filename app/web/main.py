@@ -76,7 +76,8 @@ class Service:
                                        metrics=self.metrics, pipeline_factory=factory,
                                        background=background, backoff=backoff)
         self.controller = Controller(self.acquisition, self.store)
-        self.mqtt = build_publisher(settings, list(self.acquisition.runners), self.controller)
+        self.mqtt = build_publisher(settings, list(self.acquisition.runners), self.controller,
+                                    metrics=self.metrics.registry)
         self.scene3d: Any = None
         self.ws_clients = 0
         self.ws_admission = RateLimit(ADMISSION_RATE_HZ, ADMISSION_BURST)

@@ -77,6 +77,11 @@ def test_the_sim_rig_appears_and_its_states_flow(service: tuple[TestClient, Subs
     cfg = [m.json() for m in sub.snapshot()
            if m.topic == "homeassistant/sensor/rig-s/x/config"][-1]
     assert cfg["device"]["configuration_url"].endswith(":8000/")
+    metrics = dict(line.rsplit(" ", 1) for line in client.get("/metrics").text.splitlines()
+                   if line.startswith("tof_tracker_mqtt_"))
+    assert metrics["tof_tracker_mqtt_connected"] == "1.0"
+    assert float(metrics["tof_tracker_mqtt_published_total"]) >= 14 + 3
+    assert metrics["tof_tracker_mqtt_connects_total"] == "1.0"
 
 
 def test_commands_take_the_control_path_and_are_answered(
