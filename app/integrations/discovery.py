@@ -92,9 +92,10 @@ class Discovery:
 
     def position_entities(self) -> list[EntityConfig]:
         t = self.topics
-        mm = {"unit_of_measurement": "mm", "device_class": "distance",
-              "state_class": "measurement", "suggested_display_precision": 0,
-              "state_topic": t.position}
+        # no device_class "distance": these are coordinates (x may be negative), and Home
+        # Assistant would convert a distance to inches for users of US customary units
+        mm = {"unit_of_measurement": "mm", "state_class": "measurement",
+              "suggested_display_precision": 0, "state_topic": t.position}
         return [
             self._entity("sensor", "x", "X", value_template="{{ value_json.x_mm }}",
                          icon="mdi:axis-x-arrow", **mm),
