@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import socket
 from pathlib import Path
 
 import pytest
@@ -12,6 +13,7 @@ from app.cli import main
 from app.config import ConfigError, load_settings
 from app.integrations.mqtt_settings import MqttSettings, slugify
 from app.integrations.outbox import Message, Outbox
+from app.integrations.service_bridge import build_publisher, dashboard_url
 from app.integrations.states import PositionGate, PresenceDebounce, SensorReporter
 from app.integrations.topics import Topics
 from app.service.snapshot import SensorHealth
@@ -196,3 +198,21 @@ def test_a_bad_mqtt_env_var_is_a_one_line_cli_error(
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["tof-tracker: config error: mqtt.port = 'eighteen': must be a "
                    "valid integer, unable to parse string as an integer (from environment)"]
+
+
+def test_the_device_links_to_the_dashboard_this_host_serves() -> None:
+    def url(**values: object) -> str:
+        settings = load_settings({"mqtt": {"host": "b"}, **values}, use_env=False,
+                                 search_default_files=False).settings
+        return dashboard_url(settings)
+
+    assert url(host="192.168.1.20", port=8001) == "http://192.168.1.20:8001/"
+    assert url(host="0.0.0.0") == f"http://{socket.gethostname()}:8000/"
+    assert url(host="::1") == "http://[::1]:8000/"
+    assert url(mqtt={"host": "b", "dashboard_url": "https://rig.example:8443/"}) == \
+        "https://rig.example:8443/"
+
+
+def test_no_publisher_without_a_host() -> None:
+    settings = load_settings({}, use_env=False, search_default_files=False).settings
+    assert build_publisher(settings, ["left", "right"], controls=None) is None  # type: ignore[arg-type]
