@@ -47,6 +47,7 @@ import numpy as np
 
 from app.benchmarks.framework import BenchOptions, Figures, benchmark
 from app.benchmarks.loadgen import LoadResult, run_load
+from app.benchmarks.processes import terminate
 from app.benchmarks.stall_probe import parse as parse_stalls
 
 SETTINGS = (("4x4_60hz", 16, 60), ("8x8_15hz", 64, 15))
@@ -85,12 +86,7 @@ def _server(resolution: int, ranging_hz: int, max_clients: int) -> Iterator[tupl
             _wait_ready(proc, port, log_path)
             yield proc.pid, port
         finally:
-            proc.terminate()
-            try:
-                proc.wait(timeout=15)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                proc.wait()
+            terminate(proc, 15)
 
 
 def _wait_ready(proc: subprocess.Popen[bytes], port: int, log_path: Path) -> None:

@@ -17,6 +17,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from app.benchmarks.processes import terminate
+
 MOSQUITTO = "/usr/sbin/mosquitto"
 MOSQUITTO_PASSWD = "/usr/bin/mosquitto_passwd"
 START_TIMEOUT_S = 10.0
@@ -122,11 +124,7 @@ class Mosquitto:
             return
         if proc.poll() is None:
             proc.send_signal(signal.SIGCONT)
-            proc.terminate()
-            try:
-                proc.wait(timeout=5)
-            except subprocess.TimeoutExpired:
-                proc.kill()
+            terminate(proc, 5)
         self._reap()
 
     def restart(self) -> None:
