@@ -128,6 +128,10 @@ class Settings(BaseSettings):
     integration_time_ms: int = Field(10, ge=2, le=1000)
     estimator: Literal["paper", "paper-program", "best"] = "best"
     distance_model: Literal["axial", "radial"] = "axial"
+    sim_physics: Literal["fitted", "ideal"] = Field(
+        "ideal", description="serve --sim: the simulated rig's physics, ideal (what the best "
+        "estimator assumes; the demo's default until best learns the rig) or fitted to the "
+        "paper's measurements (docs/validation.md)")
     host: str = "127.0.0.1"
     port: int = Field(8000, ge=1, le=65535)
     viser_port: int = Field(8080, ge=1, le=65535)
