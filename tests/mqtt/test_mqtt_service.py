@@ -30,8 +30,10 @@ def _client(tmp_path: Path, port: int, **mqtt: Any) -> TestClient:
     settings = make_settings(tmp_path, mqtt={"host": "127.0.0.1", "port": port,
                                              "node_id": "rig-s", "reconnect_max_s": 0.5,
                                              **mqtt})
+    # ideal physics: these tests check that what the tracking says reaches the broker, not
+    # how accurate it is
     rig = sim_rig(settings, load_firmware(None, None),
-                  scene=Scene.paper_rig(target_xy_mm=TARGET_MM))
+                  scene=Scene.paper_rig(target_xy_mm=TARGET_MM, physics="ideal"))
     app = create_app(settings, "sim", sources=lambda: rig.sources,
                      backoff=Backoff(initial_s=0.02, max_s=0.1, fail_after=3))
     return TestClient(app)
