@@ -35,7 +35,9 @@ from pydantic_settings import (
 )
 
 from app.config_problems import readable_problems
+from app.history.config import HistoryConfig
 from app.integrations.mqtt_settings import MqttSettings
+from app.zones.config import ZoneConfig, zones_problem
 from drivers.registers import FREQ_LIMITS_HZ
 from tracking.geometry import Rig, SensorPose
 
@@ -152,6 +154,9 @@ class Settings(BaseSettings):
     mqtt: MqttSettings = Field(default_factory=MqttSettings,
                                description="MQTT publisher and Home Assistant discovery "
                                "(docs/mqtt.md); off while mqtt.host is unset")
+    zones: list[ZoneConfig] = Field(default_factory=list, description="[[zones]]: polygons "
+                                    "on the floor plan (PUT /api/zones changes them live)")
+    history: HistoryConfig = Field(default_factory=HistoryConfig)
 
     @classmethod
     def settings_customise_sources(cls, settings_cls: type[BaseSettings],
@@ -240,15 +245,21 @@ def consistency_problems(s: Settings, unusable: frozenset[str] = frozenset(),
             grid = "4x4" if s.resolution == 16 else "8x8"
             problems.append(f"ranging_hz = {s.ranging_hz}: at resolution {s.resolution} "
                             f"({grid}) the chip allows {low}-{high} Hz")
+    sensor_problems: list[str] = []
     if usable("sensors"):
-        problems += _sensor_problems(s.sensors, len(s.sensors) if sensor_count is None
-                                     else sensor_count)
+        sensor_problems = _sensor_problems(s.sensors, len(s.sensors) if sensor_count is None
+                                           else sensor_count)
+        problems += sensor_problems
     if usable("port", "viser_port") and s.port == s.viser_port:
         problems.append(f"viser_port = {s.viser_port}: must differ from port")
     if usable("ranging_hz", "integration_time_ms") and s.ranging_hz > 0 and \
             1000 / s.ranging_hz < s.integration_time_ms:
         problems.append(f"integration_time_ms = {s.integration_time_ms}: longer than one frame "
                         f"at {s.ranging_hz} Hz ({1000 / s.ranging_hz:.0f} ms)")
+    if s.zones and usable("zones", "sensors") and not sensor_problems:  # needs a sound rig
+        zone_problem = zones_problem(s.zones, s.rig())
+        if zone_problem is not None:
+            problems.append(zone_problem[1])
     return problems
 
 

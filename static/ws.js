@@ -6,7 +6,7 @@ export class Live {
     this.onHello = onHello || (() => {});
     this.onFrame = onFrame || (() => {});
     this.onState = onState || (() => {});
-    this.onMessage = onMessage || (() => {}); // every other type (job, ...)
+    this.onMessage = onMessage || (() => {}); // every other type (job, zone, zones, ...)
     this.maxHz = maxHz;
     this.delayMs = 500;
     this.socket = null;

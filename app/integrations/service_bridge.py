@@ -14,7 +14,8 @@ from app.integrations.commands import Controls
 from app.integrations.discovery import Device
 from app.integrations.mqtt import MqttPublisher
 from app.integrations.mqtt_metrics import MqttCollector
-from app.integrations.zone_feed import ZoneFeed
+from app.integrations.zone_feed import RuntimeZones
+from app.zones.service import ZoneService
 
 WILDCARD_HOSTS = {"0.0.0.0", "::", ""}
 OFF_HEALTH: dict[str, Any] = {"enabled": False, "state": "off"}
@@ -34,9 +35,13 @@ def dashboard_url(settings: Settings) -> str:
 
 
 def build_publisher(settings: Settings, sensor_ids: Sequence[str], controls: Controls,
-                    zones: ZoneFeed | None = None,
+                    zones: ZoneService | None = None,
                     metrics: CollectorRegistry | None = None) -> MqttPublisher | None:
-    """The service's publisher (its figures in ``metrics``), or None when MQTT is off."""
+    """The service's publisher (its figures in ``metrics``), or None when MQTT is off.
+
+    The zones' states are read with every snapshot; a zone list replaced through the API
+    is published at once (even while paused, when snapshots come once a second).
+    """
     mqtt = settings.mqtt
     if not mqtt.enabled:
         return None
@@ -44,7 +49,10 @@ def build_publisher(settings: Settings, sensor_ids: Sequence[str], controls: Con
                     name=mqtt.device_name or f"ToF tracker {mqtt.node_id}",
                     sw_version=__version__, configuration_url=dashboard_url(settings),
                     sensor_count=len(sensor_ids))
-    publisher = MqttPublisher(mqtt, device, sensor_ids, zones=zones, controls=controls)
+    feed = None if zones is None else RuntimeZones(zones.runtime)
+    publisher = MqttPublisher(mqtt, device, sensor_ids, zones=feed, controls=controls)
+    if zones is not None:
+        zones.on_replaced.append(lambda _: publisher.zones_changed())
     if metrics is not None:
         metrics.register(MqttCollector(publisher))
     return publisher

@@ -11,6 +11,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
+from app.zones.runtime import ZoneRuntime
+
 
 @dataclass(frozen=True)
 class ZoneState:
@@ -25,3 +27,19 @@ class ZoneFeed(Protocol):
     def zone_states(self) -> Sequence[ZoneState]:
         """Every configured zone, in display order."""
         ...
+
+
+class RuntimeZones:
+    """The zone engine's running zones (``app.zones``) as a :class:`ZoneFeed`.
+
+    Every kind of zone (presence, entry, exclusion) is one occupancy sensor; an unnamed
+    zone is shown by its id.
+    """
+
+    def __init__(self, runtime: ZoneRuntime) -> None:
+        self.runtime = runtime
+
+    def zone_states(self) -> list[ZoneState]:
+        occupied = {s.zone_id: s.occupied for s in self.runtime.states}
+        return [ZoneState(z.id, z.name or z.id, occupied.get(z.id, False))
+                for z in self.runtime.configs]

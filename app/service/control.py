@@ -95,6 +95,10 @@ class Controller:
             raise ControlError(f"{unknown[0]!r}: unknown setting", status=422,
                                fields={k: "unknown setting" for k in unknown})
         patch = {k: v for k, v in patch.items() if v is not None}  # null: keep the value
+        if "zones" in patch:
+            raise ControlError("zones: change them with PUT /api/zones (validated, saved, "
+                               "applied live)", status=422,
+                               fields={"zones": "use PUT /api/zones"})
         fixed = sorted(k for k in patch if k not in LIVE_KEYS)
         if fixed:
             raise ControlError(

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Literal
 
 from fastapi import APIRouter, Depends, Request, Response
@@ -71,6 +72,17 @@ class MqttHealthOut(BaseModel):
     published: int = Field(0, description="messages the broker acknowledged")
     replaced: int = Field(0, description="messages superseded before they were sent")
     pending: int = Field(0, description="messages waiting (at most one per topic)")
+class HistoryHealthOut(BaseModel):
+    state: Literal["starting", "ok", "stopped", "closed", "read_only"] = Field(
+        description="stopped: a write failed (full disk ...): see detail; tracking goes on")
+    detail: str
+    path: str
+    queued: int
+    written_positions: int
+    written_events: int
+    dropped: int = Field(description="rows lost: queue full or a failed write")
+    db_bytes: int | None
+    renamed_aside: str | None = Field(description="where an unreadable database was moved")
 
 
 class HealthOut(BaseModel):
@@ -85,6 +97,7 @@ class HealthOut(BaseModel):
     uptime_s: float
     mqtt: MqttHealthOut = Field(description="the MQTT connection (docs/mqtt.md); it never "
                                 "changes status or the HTTP code")
+    history: HistoryHealthOut | None = Field(None, description="null: history is off")
 
 
 class GridOut(BaseModel):
@@ -164,6 +177,8 @@ async def get_health(request: Request, response: Response) -> Any:
         "viser_port": svc.viser_port, "ws_clients": svc.ws_clients,
         "recording": svc.controller.recording, "uptime_s": round(svc.uptime_s(), 1),
         "mqtt": OFF_HEALTH if svc.mqtt is None else svc.mqtt.health(),
+        "history": None if svc.history is None else dataclasses.asdict(
+            svc.history.store.status()),
     }
 
 

@@ -27,6 +27,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from app import __version__
 from app.config import Settings
+from app.config_problems import place
 from app.integrations.service_bridge import build_publisher
 from app.jobs.background import background_kind
 from app.jobs.manager import JobManager
@@ -45,6 +46,9 @@ from app.web import serialize
 from app.web.errors import error_response
 from app.web.openapi import install_openapi
 from app.web.ws import ADMISSION_BURST, ADMISSION_RATE_HZ, RateLimit
+from app.zones.config import ZoneConfig
+from app.zones.runtime import ZoneUpdate
+from app.zones.service import ZoneService
 from tracking.geometry import Rig
 
 log = logging.getLogger(__name__)
@@ -90,6 +94,14 @@ class Service:
                                        metrics=self.metrics, pipeline_factory=factory,
                                        background=background, backoff=backoff)
         self.controller = Controller(self.acquisition, self.store)
+        self.zones = ZoneService(settings.zones, rig, self.store)
+        self.zones.runtime.listeners.append(self._broadcast_zone_changes)
+        self.zones.on_replaced.append(self._broadcast_zone_list)
+        self.acquisition.zone_step = self.zones.runtime.evaluate
+        self.history = _make_history(settings, self.metrics, writable=mode != "replay")
+        if self.history is not None and self.history.writable:
+            self.zones.runtime.listeners.append(self.history.recorder)
+            self.zones.on_replaced.append(self.history.recorder.zones_changed)
         self.jobs = JobManager()
         self.recordings = RecordingLibrary(self.store,
                                            int(settings.recordings_max_mb * 1_000_000))
@@ -99,7 +111,7 @@ class Service:
         self.controller.jobs = self.jobs
         self.replay = ReplayControl(self.acquisition, self.controller)
         self.mqtt = build_publisher(settings, list(self.acquisition.runners), self.controller,
-                                    metrics=self.metrics.registry)
+                                    zones=self.zones, metrics=self.metrics.registry)
         self.scene3d: Any = None
         self.ws_clients = 0
         self.ws_admission = RateLimit(ADMISSION_RATE_HZ, ADMISSION_BURST)
@@ -137,8 +149,21 @@ class Service:
             {sid: r.source.bytes_per_frame for sid, r in acq.runners.items()},
             self.settings.ranging_hz, self.settings.estimator)
 
+    def _broadcast_zone_changes(self, update: ZoneUpdate) -> None:
+        """A ``zone`` message per changed zone (keyed by zone: a client that falls behind
+        gets each zone's newest state)."""
+        for zone_id, text in serialize.zone_messages(update, self.zones.runtime.config):
+            self.hub.publish_event(f"zone:{zone_id}", text)
+
+    def _broadcast_zone_list(self, zones: list[ZoneConfig]) -> None:
+        self.hub.publish_event("zones", serialize.dumps({"type": "zones", "zones": [
+            z.model_dump(mode="json") for z in zones]}).decode())
+
     async def start(self) -> None:
         self.controller.loop = asyncio.get_running_loop()
+        if self.history is not None and self.history.writable:
+            self.history.start()
+            self.history.recorder.zones_changed(self.zones.runtime.configs)
         if self.mode == "sim":
             log.warning("SIMULATED rig: positions come from the simulator (emulated chips), "
                         "not from real sensors")
@@ -171,12 +196,28 @@ class Service:
             await self.mqtt.stop()
         await self.jobs.close()  # recordings closed, captures cancelled: nothing half-done
         await self.acquisition.stop()
+        self.zones.runtime.stop(time.time())  # occupied zones clear, and history hears it
+        if self.history is not None:
+            await self.history.stop()
         if self.scene3d is not None:
             with contextlib.suppress(Exception):
                 await asyncio.to_thread(self.scene3d.stop)
             self.scene3d = None
 
 
+def _make_history(settings: Settings, metrics: Metrics, *, writable: bool) -> Any:
+    """The history database's service part, or None when ``[history] enabled = false``.
+
+    A replay reads the history but does not write it: the recording's positions are not
+    what happened at the time they are replayed.
+    """
+    if not settings.history.enabled:
+        return None
+    from app.history.service import HistoryService
+
+    history = HistoryService(settings.history, settings.state_dir(), writable=writable)
+    history.store.on_drop = metrics.history_dropped.inc
+    return history
 def job_message(job: Job) -> str:
     """The WebSocket ``job`` message: the job object (``JobOut``) with ``type: job``."""
     return serialize.dumps({"type": "job", **job.to_dict()}).decode()
@@ -269,8 +310,8 @@ def _install_error_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(RequestValidationError)
     async def invalid(request: Request, exc: RequestValidationError) -> JSONResponse:
-        fields = {".".join(str(p) for p in e["loc"] if p != "body") or "body": e["msg"]
-                  for e in exc.errors()}
+        fields = {".".join(str(p) for p in e["loc"] if p != "body") or "body":
+                  _problem_text(e, exc.body) for e in exc.errors()}
         detail = "; ".join(f"{k}: {v}" for k, v in fields.items())
         return error_response(422, detail, fields=fields)
 
@@ -280,6 +321,16 @@ def _install_error_handlers(app: FastAPI) -> None:
         log.error("%s %s failed", request.method, request.url.path, exc_info=exc)
         return error_response(500, f"internal error ({type(exc).__name__}); the server log "
                               "has the details")
+
+
+def _problem_text(err: Any, body: Any) -> str:
+    """pydantic's message; inside a list of a JSON body, led by the item's name, e.g.
+    ``zones[sofa].kind: ...`` (items by their ``id``, as the config file's messages do)."""
+    msg = str(err["msg"]).removeprefix("Value error, ")
+    loc = [p for p in err["loc"] if p != "body"]
+    if err["loc"][:1] != ("body",) or not any(isinstance(p, int) for p in loc):
+        return msg
+    return f"{place(loc, body)}: {msg}"
 
 
 def create_app(settings: Settings, mode: Mode = "sim", *,
@@ -320,9 +371,13 @@ def create_app(settings: Settings, mode: Mode = "sim", *,
     from app.recordings.routes import router as recordings_router
     from app.replay.routes import router as replay_router
     from app.web.api import router as api_router
+    from app.web.history_api import router as history_router
     from app.web.ws import router as ws_router
+    from app.web.zones_api import router as zones_router
 
     app.include_router(api_router)
+    app.include_router(zones_router)
+    app.include_router(history_router)
     app.include_router(jobs_router)
     app.include_router(recordings_router)
     app.include_router(replay_router)

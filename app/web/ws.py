@@ -1,5 +1,5 @@
-"""``WS /ws``: a ``hello``, then ``frame`` messages at up to the chip rate, and ``job``
-messages whenever a job changes (app/jobs).
+"""``WS /ws``: a ``hello``, then ``frame`` messages at up to the chip rate, ``job`` messages
+whenever a job changes (app/jobs) and ``zone`` messages whenever a zone does (app/zones).
 
 Each client has a one-item slot in the hub (newest wins), its own sender task and its own
 receiver task, so a client that never reads only loses frames: it cannot grow memory or
@@ -160,7 +160,7 @@ async def _send_loop(websocket: WebSocket, svc: Any, sub: Any, client: _Client) 
     monotonic = time.monotonic
     while True:
         await sub.wait()
-        for event in sub.take_events():  # job changes: rare, small, never rate-limited
+        for event in sub.take_events():  # job and zone changes: rare, never rate-limited
             await send({"type": "websocket.send", "text": event})
         snap = sub.poll()
         if snap is None:

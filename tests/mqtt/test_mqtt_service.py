@@ -191,3 +191,28 @@ def test_the_dashboard_shows_the_mqtt_state(tmp_path: Path, broker: Mosquitto) -
             assert line.inner_text() in {"MQTT: reconnecting…", "MQTT: broker unreachable"}
         finally:
             browser.close()
+
+
+def test_zones_from_the_zone_engine_appear_turn_on_and_are_removed(
+        service: tuple[TestClient, Subscriber]) -> None:
+    client, sub = service
+    _poll(client, "/api/health", lambda b: b["mqtt"]["state"] == "connected"
+          and b["sensors"]["left"]["state"] == "ok")
+    config = "homeassistant/binary_sensor/rig-s/zone_{}/config"
+    around_target = [[370, 400], [570, 400], [570, 600], [370, 600]]
+    far_corner = [[800, 800], [900, 800], [900, 900], [800, 900]]
+    put = client.put("/api/zones", json={"zones": [
+        {"id": "desk", "name": "Desk", "kind": "presence", "points_mm": around_target},
+        {"id": "door", "kind": "presence", "points_mm": far_corner}]})
+    assert put.status_code == 200, put.text
+    desk = sub.wait_topic(config.format("desk"), timeout_s=10).json()
+    assert (desk["name"], desk["device_class"]) == ("Desk", "occupancy")
+    assert desk["state_topic"] == f"{ROOT}/zone/desk"
+    assert sub.wait_topic(config.format("door"), timeout_s=10).json()["name"] == "door"
+    sub.wait_topic(f"{ROOT}/zone/desk", b"ON", 15)  # the still target stands in it
+    sub.wait_topic(f"{ROOT}/zone/door", b"OFF", 5)
+    assert client.put("/api/zones", json={"zones": [
+        {"id": "door", "kind": "presence", "points_mm": far_corner}]}).status_code == 200
+    sub.wait_topic(config.format("desk"), b"", 10)  # Home Assistant deletes the entity
+    sub.wait_topic(f"{ROOT}/zone/desk", b"", 5)
+    assert [m.payload for m in sub.on(config.format("door"))][-1] != b""
