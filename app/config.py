@@ -36,6 +36,7 @@ from pydantic_settings import (
 
 from app.config_problems import readable_problems
 from app.history.config import HistoryConfig
+from app.integrations.mqtt_settings import MqttSettings
 from app.zones.config import ZoneConfig, zones_problem
 from drivers.registers import FREQ_LIMITS_HZ
 from tracking.geometry import Rig, SensorPose
@@ -150,6 +151,9 @@ class Settings(BaseSettings):
                                      "<data_dir>/recordings; a recording stops at the limit")
     log_level: Literal["debug", "info", "warning", "error"] = "info"
     log_format: Literal["text", "json"] = "text"
+    mqtt: MqttSettings = Field(default_factory=MqttSettings,
+                               description="MQTT publisher and Home Assistant discovery "
+                               "(docs/mqtt.md); off while mqtt.host is unset")
     zones: list[ZoneConfig] = Field(default_factory=list, description="[[zones]]: polygons "
                                     "on the floor plan (PUT /api/zones changes them live)")
     history: HistoryConfig = Field(default_factory=HistoryConfig)
@@ -208,6 +212,8 @@ class Settings(BaseSettings):
         data = self.model_dump(mode="json")
         if self.auth_token is not None:
             data["auth_token"] = "***"
+        if self.mqtt.password is not None:
+            data["mqtt"]["password"] = "***"
         return data
 
 
@@ -476,10 +482,18 @@ def load_settings(
     sources: dict[str, str] = {}
     for name, values in layers:
         for key, value in values.items():
-            merged[key] = value
+            if isinstance(value, dict) and isinstance(merged.get(key), dict):
+                # a table such as [mqtt]: TOF_TRACKER_MQTT__PORT overrides the file's port
+                # and keeps its host
+                merged[key] = {**merged[key], **value}
+            else:
+                merged[key] = value
             sources[key] = name
+            if isinstance(value, dict):
+                sources.update({f"{key}.{sub}": name for sub in value})
     settings = _validate(merged, sources)
     full = {name: sources.get(name, "default") for name in Settings.model_fields}
+    full.update({k: v for k, v in sources.items() if "." in k})
     if "baseline_mm" in sources and "sensors" not in sources:
         full["sensors"] = "default (right sensor placed at baseline_mm)"
     return LoadedSettings(settings=settings, sources=full, config_file=path)

@@ -132,7 +132,8 @@ def describe(err: ErrorDetails, data: Any, model: type[BaseModel],
              sources: Mapping[str, str]) -> list[str]:
     """One line per problem in ``err`` (a model-level check may report several)."""
     loc = tuple(err["loc"])
-    origin = sources.get(str(loc[0])) if loc else None
+    origin = None if not loc else (  # a table's key ([mqtt] host) has its own source
+        sources.get(".".join(str(p) for p in loc[:2])) or sources.get(str(loc[0])))
     where = f" (from {origin})" if origin and origin != "default" else ""
     if not loc:  # model-level checks name their fields themselves, one problem a line
         return [line + where for line in _reason(err).splitlines() if line.strip()]

@@ -28,6 +28,7 @@ from starlette.types import ASGIApp, Message, Receive, Scope, Send
 from app import __version__
 from app.config import Settings
 from app.config_problems import place
+from app.integrations.service_bridge import build_publisher
 from app.jobs.background import background_kind
 from app.jobs.manager import JobManager
 from app.jobs.model import Job
@@ -109,6 +110,8 @@ class Service:
         self.jobs.listeners.append(self._publish_job)
         self.controller.jobs = self.jobs
         self.replay = ReplayControl(self.acquisition, self.controller)
+        self.mqtt = build_publisher(settings, list(self.acquisition.runners), self.controller,
+                                    zones=self.zones, metrics=self.metrics.registry)
         self.scene3d: Any = None
         self.ws_clients = 0
         self.ws_admission = RateLimit(ADMISSION_RATE_HZ, ADMISSION_BURST)
@@ -165,6 +168,9 @@ class Service:
             log.warning("SIMULATED rig: positions come from the simulator (emulated chips), "
                         "not from real sensors")
         self.acquisition.start()
+        if self.mqtt is not None:
+            self.hub.add_listener(self.mqtt.on_snapshot)
+            self.mqtt.start()
         if self.enable_3d:
             await self._start_scene3d()
 
@@ -186,6 +192,8 @@ class Service:
         log.info("3D scene on port %s", scene.port)
 
     async def stop(self) -> None:
+        if self.mqtt is not None:  # first, so 'offline' goes out while all else still runs
+            await self.mqtt.stop()
         await self.jobs.close()  # recordings closed, captures cancelled: nothing half-done
         await self.acquisition.stop()
         self.zones.runtime.stop(time.time())  # occupied zones clear, and history hears it
