@@ -560,7 +560,7 @@ class BestEstimator:
         rel = np.array([x, y])[None, None, :] - sub.origin_xy[:, None, :]
         along = np.sum(rel * sub.e_xy, axis=-1)
         across2 = np.where(along > 0, np.sum(rel * rel, axis=-1) - along**2, np.inf)
-        gap = np.sqrt(np.minimum(across2.min(axis=1), 1e12)) / self.rig.target_radius_mm
+        gap = np.sqrt(np.clip(across2.min(axis=1), 0.0, 1e12)) / self.rig.target_radius_mm
         return np.asarray(gap < self._reach)
 
     def _inside(self, x: float, y: float) -> bool:
