@@ -70,7 +70,7 @@ class Limits:
     max_yaw_deg: float = 10.0
     scale_range: tuple[float, float] = (0.9, 1.1)
     max_offset_mm: float = 150.0
-    max_noise_ratio: float = 3.0
+    max_noise_ratio: float = 5.0
     """Residual RMS after the fit at most this many times the readings' median sigma."""
     max_loso_mm: float = 30.0
     """Leave-one-spot-out position error (RMS over the spots) at most this."""

@@ -648,7 +648,7 @@ class RigLearner:
                 tried[excess] = total / max(zones, 1)
                 return tried[excess]
 
-            for e in coarse.tolist():
+            for e in ([0.0] if self.rig.resolution == 16 else []) + coarse.tolist():
                 cost(e)
             best = min(tried, key=tried.__getitem__)
             for e in (best - step / 2.0, best + step / 2.0):
@@ -666,6 +666,12 @@ class RigLearner:
                 b = (x2 * x2 * (c0 - c1) + x1 * x1 * (c2 - c0) + x0 * x0 * (c1 - c2)) / denom
                 if a > 0:
                     excess = min(max(-b / (2 * a), x0), x2)
+            # At 4x4 the header's value stands unless the grid's best fits clearly better:
+            # with a zone or two per row the loss is flat and a large excess can win by
+            # chance (a nominal rig's best grid point lay 34 mm off); at 8x8 the grid's best
+            # is taken as it is.
+            if self.rig.resolution == 16 and tried[best] * 1.3 > tried[0.0]:
+                excess, best = 0.0, 0.0
             results.append((tried[best], excess, mix))
         # The other convention must fit clearly better: at 4x4 its row profile trades
         # against the excess.

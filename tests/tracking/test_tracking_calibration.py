@@ -117,7 +117,7 @@ def test_implausible_fits_are_named() -> None:
     text = " | ".join(problems)
     assert "baseline 551 mm" in text and "41%" in text
     assert "radius 235 mm" in text
-    assert "7.0 times the readings' noise" in text
+    assert "7.0 times the readings' noise" in text  # limit 5
     assert "45 mm off" in text
     fine = CalibrationReport(Calibration({"left": SensorCorrection(offset_mm=-5.0)}, 941.0,
                                          49.0), 8.0, 5.0, 100, {"axial": 5.0}, "axial",

@@ -39,7 +39,7 @@ def test_evaluate_json_scores_best_far_better_than_paper(
     for key in ("mean_mm", "std_mm", "mape_pct", "mean_error_mm", "rmse_mm", "p95_error_mm"):
         assert key in p1
     assert best["overall"]["mean_error_mm"] < 15.0
-    assert best["overall"]["valid_fraction"] >= 0.95
+    assert best["overall"]["valid_fraction"] >= 0.9  # 5 Hz: the spot change costs 2 of 60
     assert paper["overall"]["mean_error_mm"] > 3 * best["overall"]["mean_error_mm"]
     # The empty stretch: best reports nothing there, the paper triangulates the frame.
     assert best["overall"]["false_positive_fraction"] == 0.0
@@ -109,12 +109,12 @@ def test_calibrate_writes_a_toml_that_evaluate_applies(
 
 @pytest.fixture(scope="module")
 def spots_upside_down(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """spots-dark (5 s empty, five spots 8 s each) at 3 Hz, 4x4, on randomised rig 9 in the
+    """spots-dark (5 s empty, five spots 8 s each) at 2 Hz, 8x8, on randomised rig 9 in the
     ideal physics: both sensors sit in the paper's brackets rolled by 135 deg and the left
     one is also mounted upside down (315 deg = -45), none of which the header says."""
     out = tmp_path_factory.mktemp("spots") / "spots.jsonl"
-    assert main(["simulate", str(out), "--scenario", "spots-dark", "--hz", "3",
-                 "--rig", "random", "--rig-seed", "9", "--seed", "9",
+    assert main(["simulate", str(out), "--scenario", "spots-dark", "--hz", "2",
+                 "--resolution", "64", "--rig", "random", "--rig-seed", "9", "--seed", "9",
                  "--physics", "ideal"]) == 0
     return out
 
