@@ -49,7 +49,7 @@ background model, exactly what runs on a real Pi.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
+from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -140,6 +140,10 @@ class LearnerConfig:
     """Frames (at least ``bootstrap_interval_s`` apart) fitted on the grid of excesses
     that gives the first guess (:meth:`RigLearner._bootstrap`)."""
     bootstrap_interval_s: float = 0.3
+    bootstrap_fits_per_frame: int = 1
+    """Grid points (each a fit of the stored frames) evaluated per frame pair: the
+    bootstrap spreads over a second or two instead of holding the processor for tens of
+    milliseconds while the sensors' reading threads wait."""
     bootstrap_excess_mm: tuple[float, float, float] = (-30.0, 110.0, 28.0)
     """The coarse grid of shared range excesses: first, last, step (mm)."""
     mirror_max_frames: int = 30
@@ -349,6 +353,9 @@ class RigLearner:
         self._boot_frames: list[dict[str, ZoneFrame | None]] = []
         self._boot_last_t = -math.inf
         self._boot_evidence: tuple[float, int] | None = None
+        self._boot_job: Iterator[None] | None = None
+        self._boot_done = False
+        self._grid_result: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 1.0)
         self._rows_checked = [False] * s
         self._sil = [_Silhouette() for _ in range(s)]
         self._band: list[float | None] = [None] * s
@@ -394,6 +401,14 @@ class RigLearner:
         from :meth:`LearnedRig.apply`.
         """
         changed = self._check_rows(background)
+        if self._boot_job is not None:  # the bootstrap's grid, a few fits per frame
+            self._boot_done = False
+            for _ in range(self.config.bootstrap_fits_per_frame):
+                if next(self._boot_job, "end") == "end":
+                    self._boot_job = None
+                    break
+            estimator.last_fit = None
+            return self._boot_done or changed
         ev = estimator.last_fit
         # Once the steps stop moving anything, look at frames less often (down to one in
         # 8 * min_interval_s): the rig does not change, the learner's cost should fade.
@@ -418,7 +433,7 @@ class RigLearner:
             self._boot_last_t = t_s
             self._boot_frames.append(dict(frames))
             if len(self._boot_frames) >= self.config.bootstrap_frames:
-                return self._bootstrap(estimator, background) or changed
+                self._boot_job = self._bootstrap(estimator, background)
         if self.learn_continuous and self._bootstrapped and not changed \
                 and min(self._zone_counts(estimator, ev)) >= self._min_zones:
             changed |= self._bundle(estimator, ev)
@@ -559,7 +574,8 @@ class RigLearner:
             changed = self._decide_columns()
         return changed
 
-    def _bootstrap(self, estimator: BestEstimator, background: BackgroundModel) -> bool:
+    def _bootstrap(self, estimator: BestEstimator, background: BackgroundModel
+                   ) -> Iterator[None]:
         """A first, robust guess of the range excess both sensors share and of the
         distance convention, from a few stored frames.
 
@@ -583,7 +599,10 @@ class RigLearner:
             turned = replace(lay, rows_reversed=not lay.rows_reversed)
             variants.append((j, RigAdjustment({**dict(base.sensors),
                                                sid: replace(base.of(sid), layout=turned)})))
-        results = [self._grid(estimator, adjust, background) for _j, adjust in variants]
+        results = []
+        for _j, adjust in variants:  # one grid point per frame: no burst of fits
+            yield from self._grid(estimator, adjust, background)
+            results.append(self._grid_result)
         self._boot_frames.clear()
         self._bootstrapped = True
         self._rows_open = [False] * len(self._ids)
@@ -610,10 +629,10 @@ class RigLearner:
         self._batch = 0
         self._rss[:] = 0.0
         self._learned = self._snapshot()
-        return True
+        self._boot_done = True
 
-    def _grid(self, estimator: BestEstimator, base: RigAdjustment,
-              background: BackgroundModel) -> tuple[float, float, float, float]:
+    def _grid(self, estimator: BestEstimator, base: RigAdjustment, background: BackgroundModel
+              ) -> Iterator[None]:
         """The bootstrap's search for one set of layouts: the best mean loss per zone, its
         excess, its convention end and how much worse the other end's best is. A coarse
         grid (``bootstrap_excess_mm``), then the two points halfway to the best one's
@@ -650,10 +669,12 @@ class RigLearner:
 
             for e in ([0.0] if self.rig.resolution == 16 else []) + coarse.tolist():
                 cost(e)
+                yield
             best = min(tried, key=tried.__getitem__)
             for e in (best - step / 2.0, best + step / 2.0):
                 if lo <= e <= hi:
                     cost(e)
+                    yield
             xs = sorted(tried)
             best = min(tried, key=tried.__getitem__)
             k = xs.index(best)
@@ -677,7 +698,7 @@ class RigLearner:
         # against the excess.
         own, other_end = results
         chosen, other = (other_end, own) if other_end[0] * 1.25 < own[0] else (own, other_end)
-        return chosen[0], chosen[1], chosen[2], other[0] / max(chosen[0], 1e-9)
+        self._grid_result = (chosen[0], chosen[1], chosen[2], other[0] / max(chosen[0], 1e-9))
 
     def _combo_costs(self) -> FloatArray | None:
         """Disagreement cost of each (sensor 0 mirrored?, sensor 1 mirrored?) over the
