@@ -61,6 +61,8 @@ class BackgroundModel:
     _version: int = field(default=0, repr=False, compare=False)
     _limits: dict[str, tuple[int, FloatArray | None]] = field(default_factory=dict, repr=False,
                                                               compare=False)
+    _unseen: dict[str, tuple[int, NDArray[np.bool_] | None]] = field(
+        default_factory=dict, repr=False, compare=False)
 
     # --- queries -------------------------------------------------------------------
     def is_learned(self, sensor_id: str) -> bool:
@@ -106,6 +108,23 @@ class BackgroundModel:
         self._limits[sensor_id] = (self._version, limit)
         return limit
 
+    def unseen(self, sensor_id: str, resolution: int) -> NDArray[np.bool_] | None:
+        """Zones whose empty scene has never been seen (a target stood in them since the
+        first frame), shape (resolution,), read-only; None when there are none (cached
+        like :meth:`near_limit_mm`). An object there may be part of the scene."""
+        cached = self._unseen.get(sensor_id)
+        if cached is not None and cached[0] == self._version:
+            return cached[1]
+        state = self.sensors.get(sensor_id)
+        mask: NDArray[np.bool_] | None = None
+        if state is not None and state.distance_mm.shape[0] == resolution:
+            found = np.isnan(state.distance_mm)
+            if found.any():
+                mask = found
+                mask.setflags(write=False)
+        self._unseen[sensor_id] = (self._version, mask)
+        return mask
+
     def distances(self, sensor_id: str) -> FloatArray | None:
         """The background distances of one sensor (nan unknown, inf nothing)."""
         state = self.sensors.get(sensor_id)
@@ -145,8 +164,13 @@ class BackgroundModel:
                 bg.astype(np.float64), np.full(n, max(len(items), self.min_observations)),
                 np.zeros(n), np.zeros(n))
 
-    def observe(self, frame: ZoneFrame) -> None:
+    def observe(self, frame: ZoneFrame, target: NDArray[np.bool_] | None = None) -> None:
         """Online learning from one frame (call for every frame, target or not).
+
+        ``target`` (resolution,) marks the zones that see the tracked target: they learn
+        nothing (a target standing still, or placed before the service started, must not
+        become background), except that a return staying put there for ``absorb_s``
+        becomes background like any other near return.
 
         Runs for every frame until a background is captured, so it is written as few whole-
         array operations (no masked gathers); comparisons with unknown (nan) backgrounds
@@ -170,10 +194,12 @@ class BackgroundModel:
         known_mm = np.where(finite, bg, 0.0)
         tol = background_tolerance_mm(known_mm)
         far = valid & (unknown | (d >= bg - tol))
+        if target is not None:
+            far &= ~target
         near = valid ^ far  # valid and not far
         # A zone that keeps seeing nothing learns "nothing" (inf): a later return there is
         # foreground, not a new background.
-        nothing = ~valid
+        nothing = ~valid if target is None else ~(valid | target)
         np.copyto(bg, np.inf, where=nothing & unknown)
         # Far returns: the first one sets the background, later ones move it slowly.
         np.copyto(bg, d, where=far & unknown)

@@ -17,7 +17,7 @@ from numpy.typing import NDArray
 
 from tracking import best, paper
 from tracking.background import BackgroundModel
-from tracking.best import BestConfig, BestEstimator
+from tracking.best import OUTLIER, USED, BestConfig, BestEstimator, FitEvidence
 from tracking.calibration import Calibration
 from tracking.frames import ZoneFrame
 from tracking.geometry import Rig
@@ -28,6 +28,8 @@ from tracking.rig_learning import LearnedRig, LearnerConfig, RigLearner
 from tracking.tracker import Tracker, TrackerConfig
 
 ESTIMATORS = ("paper", "paper-program", "best")
+_TARGET_CODES = np.array([USED, OUTLIER])
+"""Zone reasons of the zones that explain a fitted target."""
 
 
 class Pipeline:
@@ -121,6 +123,24 @@ class Pipeline:
         return {k: None if f is None else self.calibration.correct_frame(f)
                 for k, f in frames.items()}
 
+    def _learn_background(self, frames: Mapping[str, ZoneFrame | None],
+                          fit: FitEvidence | None) -> None:
+        """Learn the empty scene online from this frame pair, except in the zones that
+        explain the target just fitted (a target standing still, or there since the first
+        frame, must not become background). Once the empty scene is known it changes
+        slowly (a chair moved in is absorbed after minutes): every
+        ``background_every``-th frame pair is enough then."""
+        self._pairs += 1
+        if self._background_ready() and self._pairs % self.background_every:
+            return
+        target = None if fit is None else np.isin(fit.code, _TARGET_CODES)
+        z = self.rig.resolution
+        for j, p in enumerate(self.rig.sensors):
+            frame = frames.get(p.id)
+            if frame is not None:
+                self.background.observe(frame, None if target is None
+                                        else target[j * z:(j + 1) * z])
+
     def process(self, frames: Mapping[str, ZoneFrame | None], t_s: float) -> TrackResult:
         """The position (or no target) for the newest frame of each sensor at ``t_s``."""
         frames = self._correct(frames)
@@ -128,14 +148,6 @@ class Pipeline:
             return paper.estimate(self.rig, frames, t_s)
         if self.estimator == "paper-program":
             return self._program.estimate(frames, t_s)
-        if self.learn_online:
-            # Once the empty scene is known it changes slowly (a chair moved in is absorbed
-            # after minutes): every ``background_every``-th frame pair is enough then.
-            self._pairs += 1
-            if not self._background_ready() or self._pairs % self.background_every == 0:
-                for frame in frames.values():
-                    if frame is not None:
-                        self.background.observe(frame)
         hint = None
         state = self.tracker.state
         if state is not None and self.tracker.confirmed:
@@ -143,6 +155,8 @@ class Pipeline:
             px, py, vx, vy = state.x.tolist()
             hint = (px + vx * dt, py + vy * dt)
         raw = self._best.estimate_raw(frames, self.background, hint)
+        if self.learn_online:
+            self._learn_background(frames, self._best.last_fit)
         if raw.valid and "single_sensor" in raw.flags and self.learn_online \
                 and not self._background_ready():
             # Until the empty scene is known, a board seen by one sensor whose zone grid
