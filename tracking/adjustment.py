@@ -57,15 +57,20 @@ class SensorAdjustment:
                 and self.convention_mix == 0.0 and self.noise_factor == 1.0
                 and self.sigma_bias == 0.0)
 
-    def reading_scale(self, resolution: int, distance_model: DistanceModel = "axial"
-                      ) -> FloatArray:
-        """Per chip zone, the factor that turns a reading into a level sensor's in the
-        rig's distance convention, shape (Z,)."""
+    def reading_scale(self, resolution: int, distance_model: DistanceModel = "axial",
+                      tan_elevation: FloatArray | None = None) -> FloatArray:
+        """Per chip zone, the factor that turns a reading into one of the sensor in its
+        stated pose (a further ``pitch_deg`` undone) in the rig's distance convention,
+        shape (Z,). ``tan_elevation``: each zone's centre ray, up over forward, in the
+        stated pose's yaw-free frame (default: the layout's, an unrolled level sensor's);
+        a further pitch ``p`` makes a vertical surface read ``1 / (cos p - tan(el) sin p)``
+        times as far."""
         scale = np.ones(resolution)
         if self.pitch_deg != 0.0:
-            _az, el, _half = self.layout.angles_deg(resolution)
+            if tan_elevation is None:
+                tan_elevation = np.tan(np.radians(self.layout.angles_deg(resolution)[1]))
             p = math.radians(self.pitch_deg)
-            scale = math.cos(p) - np.tan(np.radians(el)) * math.sin(p)
+            scale = math.cos(p) - tan_elevation * math.sin(p)
         if self.convention_mix != 0.0:
             q = convention_factor(resolution, self.layout, distance_model)
             scale = scale * (1.0 + self.convention_mix * (q - 1.0))

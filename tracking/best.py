@@ -13,8 +13,9 @@ Per frame pair:
    the two ranges are intersected as circles (law of cosines again, but with the radius).
    The tracker's prediction, when close, replaces it (warm start).
 3. **Robust fit.** Gauss-Newton on the axis (x, y): residual = reported distance minus
-   the continuous forward model :func:`tracking.model.arc_returns` (the sampled
-   :func:`tracking.model.zone_returns` for pitched or rolled sensors), scaled by each
+   the continuous forward model :func:`tracking.cone.cone_integrate` (any roll and pitch;
+   the sampled :func:`tracking.model.zone_returns` only with a known floor or
+   ``BestConfig.sampled``), scaled by each
    zone's sigma; Huber weights (IRLS) on the first linearisation of a cold start, then
    Tukey's biweight, with Levenberg damping; Jacobian by forward differences in the same
    vectorised call. Zones the biweight gives no weight are ``outlier``. Clean zones that
@@ -55,16 +56,11 @@ from numpy.typing import NDArray
 
 from tracking.adjustment import RigAdjustment, SensorAdjustment, convention_factor
 from tracking.background import BackgroundModel
+from tracking.cone import ConeModel, ConeZones, cone_integrate
+from tracking.cone import subset as cone_subset
 from tracking.frames import VALID_STATUSES, TargetStatus, ZoneFrame
-from tracking.geometry import Rig, local_axial_rays, zone_pitch_deg
-from tracking.model import (
-    ARC_COLUMNS,
-    ArcModel,
-    ZoneModel,
-    arc_integrate,
-    below_horizon,
-    zone_returns,
-)
+from tracking.geometry import Rig, local_axial_rays, rotation_matrix, zone_pitch_deg
+from tracking.model import ZoneModel, below_horizon, zone_returns
 from tracking.result import ZONE_REASONS, TrackResult, ZoneExplanation
 
 NAME = "best"
@@ -89,12 +85,14 @@ _NAMES = np.array(ZONE_REASONS, dtype=object)
 
 _K_ACCEPTED, _K_SIGMA, _K_BACKGROUND, _K_OUTSIDE = 1, 2, 4, 8
 _K_SUSPECT, _K_MERGED_BIT, _K_BELOW_BIT, _K_NOTHING, _K_MISSING = 16, 32, 64, 128, 256
-_KEYS = 512
+_K_UNSEEN = 512
+_KEYS = 1024
 """Bits of a zone's selection key: status accepted, reported sigma above the limit, the
 learned background, hit point outside the tracked area (no background yet), suspect
 (merged pulse or below the horizon), merged pulse, below the horizon, no target detected,
-no frame from the sensor. Everything the selection decides follows from the key, so the
-decisions are cached per key pattern (consecutive frames mostly share it)."""
+no frame from the sensor, empty scene never seen (something stood there from the first
+frame). Everything the selection decides follows from the key, so the decisions are
+cached per key pattern (consecutive frames mostly share it)."""
 
 
 def _status_keys(accepted: NDArray[np.bool_]) -> NDArray[np.uint16]:
@@ -162,6 +160,8 @@ class _Selection(NamedTuple):
     """Some sensor has more than one group."""
     starts: NDArray[np.intp]
     """Where each sensor in ``seen`` begins in ``idx`` (for per-sensor reductions)."""
+    unseen: NDArray[np.bool_]
+    """(N,) zones whose empty scene was never seen (:meth:`BackgroundModel.unseen`)."""
 
 
 class RawEstimate(NamedTuple):
@@ -316,13 +316,10 @@ class _Zones(NamedTuple):
     zones: NDArray[np.intp]
     n: int
     """The first ``n`` zones saw the target; the others are the empty ones."""
-    arc: FloatArray | None
-    """(3, 5*M): the continuous model's vectors (:data:`tracking.model.ARC_COLUMNS`, each
-    quantity for all M zones side by side) over ``-offsets``: homogeneous candidates
-    ``[x, y, 1]`` times this are the projections :func:`tracking.model.arc_integrate`
-    reads."""
-    scale: FloatArray  # (n,)
-    slope: FloatArray  # (n,)
+    cone: ConeZones | None
+    """The continuous model's constants of these zones (:func:`tracking.cone.subset`):
+    homogeneous candidates ``[x, y, 1]`` times ``cone.rows`` are the projections
+    :func:`tracking.cone.cone_integrate` reads."""
     sampled: ZoneModel | None
     origin: FloatArray  # (M, 2) optical centres (sampled model: range to the axis)
 
@@ -384,26 +381,23 @@ class BestEstimator:
         self._below_key = np.where(below, _K_SUSPECT | _K_BELOW_BIT, 0).astype(np.uint16)
         self._sigma_factor = _key_sigma_factors(cfg.merged_sigma_factor,
                                                 cfg.below_horizon_sigma_factor)
-        self._set_readings(adjust)
         # The hit point of a reading: origin + distance * ray (x and y only).
-        origins, units, az_all, el_all = [], [], [], []
+        origins, units, el_all = [], [], []
         for p, lay in zip(rig.sensors, layouts, strict=True):
             az, el, _half = lay.angles_deg(z)
-            az_all.append(az)
-            el_all.append(el)
             local = local_axial_rays(az, el)
+            posed = local @ rotation_matrix(0.0, p.pitch_deg, p.roll_deg).T
+            el_all.append(posed[:, 2] / posed[:, 0])
             if rig.distance_model == "radial":
                 local = local / np.linalg.norm(local, axis=-1, keepdims=True)
             unit = local @ p.rotation().T
             origins.append(np.broadcast_to(p.position_mm[:2], (z, 2)))
             units.append(unit[:, :2])
-        n_side = round(math.sqrt(z))
-        self._upright_col = np.concatenate([lay.permutation(z) % n_side for lay in layouts]) \
-            if layouts else np.zeros(0, dtype=np.intp)
-        self.zone_angles_rad = (np.radians(np.concatenate(az_all)),
-                                np.radians(np.concatenate(el_all))) if az_all \
-            else (np.zeros(0), np.zeros(0))
-        """Per fused row, the zone's azimuth and elevation in its sensor's frame (radians)."""
+        self.zone_tan_elevation = np.concatenate(el_all) if el_all else np.zeros(0)
+        """Per fused row, the tangent of the elevation of the zone's centre ray in its
+        sensor's yaw-free frame (roll and pitch applied, up over forward): what a further
+        pitch changes (tracking.adjustment)."""
+        self._set_readings(adjust)
         self.zone_convention = np.concatenate(
             [convention_factor(z, lay, rig.distance_model) for lay in layouts]) \
             if layouts else np.zeros(0)
@@ -419,24 +413,24 @@ class BestEstimator:
         self._positions = [(float(p.position_mm[0]), float(p.position_mm[1]))
                            for p in rig.sensors]
         level = all(p.pitch_deg == 0.0 and p.roll_deg == 0.0 for p in rig.sensors)
-        self._arc: tuple[FloatArray, FloatArray, FloatArray] | None = None
+        self._cone: ConeModel | None = None
         self._sampled: ZoneModel | None = None
         radius = rig.target_radius_mm
         reach = (radius + 80.0) / radius  # empty zones within R + 80 mm of the start count
         self._reach = reach
-        if level and cfg.floor_z_mm is None and not cfg.sampled and rig.sensors:
-            arc = ArcModel.build(rig.sensors, z, radius, layouts)
-            scale = arc.stretch * (arc.cos_centre if rig.distance_model == "axial" else 1.0)
-            # Homogeneous form: [x, y, 1] @ rows[:, i] gives a candidate's projections on
-            # zone i's vectors (vectors . c - offsets), (3, N, 6).
-            rows = np.concatenate([arc.vectors.transpose(1, 0, 2), -arc.offsets[None]])
-            self._arc = (rows[:, :, list(ARC_COLUMNS)].transpose(0, 2, 1).copy(), scale,
-                         arc.slope)  # (3, 5, N): quantity-major for arc_integrate
+        # Per fused row, the bearing of the zone's centre ray from its sensor's yaw, in
+        # zone widths: objects are told apart where a bearing column has no used zone.
+        bearing = [np.degrees(np.arctan2(*(local_axial_rays(*lay.angles_deg(z)[:2])
+                                           @ p.rotation().T)[:, 1::-1].T)) - p.yaw_deg
+                   for p, lay in zip(rig.sensors, layouts, strict=True)]
+        self._bearing_col = np.round(np.concatenate(bearing) / zone_pitch_deg(z), 3) \
+            if bearing else np.zeros(0)
+        if cfg.floor_z_mm is None and not cfg.sampled and rig.sensors:
+            self._cone = ConeModel.build(rig.sensors, z, radius, layouts)
             # The start's reach test in one product: s_lo, s_hi (< reach: the cylinder
             # comes within R + 80 mm of the zone's bearings) and minus the distances along
             # the edges (< 0: in front), as (3, 4N).
-            gap_rows = rows[:, :, [0, 1, 2, 3]] * np.array([1.0, 1.0, -1.0, -1.0])
-            self._gap_rows = np.ascontiguousarray(gap_rows.transpose(0, 2, 1).reshape(3, -1))
+            self._gap_rows = np.ascontiguousarray(self._cone.reach_rows.reshape(3, -1))
             self._gap_limit = np.array([[reach], [reach], [0.0], [0.0]])
             h = cfg.jacobian_step_mm
         else:
@@ -486,8 +480,9 @@ class BestEstimator:
         z = self._z
         self._adjusted = not self.adjustment.is_identity
         self._reading_scale = np.concatenate(
-            [a.reading_scale(z, self.rig.distance_model) for a in adjust]) if adjust \
-            else np.zeros(0)
+            [a.reading_scale(z, self.rig.distance_model,
+                             self.zone_tan_elevation[j * z:(j + 1) * z])
+             for j, a in enumerate(adjust)]) if adjust else np.zeros(0)
         self._reading_offset = np.repeat([a.excess_mm for a in adjust], z)
         self._sigma_bias = np.repeat([a.sigma_bias for a in adjust], z)
         self._biased = any(a.sigma_bias != 0.0 for a in adjust)
@@ -519,15 +514,12 @@ class BestEstimator:
         if len(self._zone_sets) > 256:
             self._zone_sets.clear()
         origin = self._origin[zones]
-        if self._arc is not None:
-            rows, scale, slope = self._arc
-            arc = np.ascontiguousarray(rows[:, :, zones].reshape(3, -1))
-            used = zones[:n]
-            out = _Zones(zones, n, arc, scale[used], slope[used], None, origin)
+        if self._cone is not None:
+            cone = cone_subset(self._cone, zones, n, self.rig.distance_model == "axial")
+            out = _Zones(zones, n, cone, None, origin)
         else:
             assert self._sampled is not None
-            out = _Zones(zones, n, None, self._zeros[:0], self._zeros[:0],
-                         self._sampled.subset(zones), origin)
+            out = _Zones(zones, n, None, self._sampled.subset(zones), origin)
         self._zone_sets[packed] = out
         return out
 
@@ -536,12 +528,11 @@ class BestEstimator:
         """Forward model of a zone set for homogeneous candidates ``cand`` (K, 3) rows
         ``[x, y, 1]``: predicted distance of the first ``n`` zones (K, n; meaningless where
         not ``found``), ``found`` (K, n), and ``gap`` and range to the axis of all (K, M;
-        see :func:`tracking.model.arc_returns`)."""
+        see :func:`tracking.cone.cone_integrate`)."""
         radius = self.rig.target_radius_mm
         n = zs.n
-        if zs.arc is not None:
-            columns = (cand @ zs.arc).reshape(cand.shape[0], 5, -1)
-            return arc_integrate(columns, n, zs.scale, zs.slope, radius)
+        if zs.cone is not None:
+            return cone_integrate(zs.cone, cand @ zs.cone.rows, n, radius)
         assert zs.sampled is not None
         xy = cand[:, :2]
         pred, _sig, miss, depth = zone_returns(zs.sampled, xy, radius, self.rig.distance_model)
@@ -552,7 +543,7 @@ class BestEstimator:
     def _near_start(self, x: float, y: float) -> NDArray[np.bool_]:
         """Zones (fused rows) whose cone passes within the radius plus 80 mm of the axis at
         (x, y), in front of the sensor."""
-        if self._arc is not None:
+        if self._cone is not None:
             proj = (np.array([x, y, 1.0]) @ self._gap_rows).reshape(4, -1)
             return np.logical_and.reduce(proj < self._gap_limit, axis=0)
         assert self._sampled is not None
@@ -745,6 +736,7 @@ class BestEstimator:
         nbs: list[NDArray[np.uint8]] = []
         missing: list[int] = []
         unlearned: list[int] = []
+        unseen: list[tuple[int, NDArray[np.bool_]]] = []
         no_sigma: list[int] = []
         ambient: list[float] = []
         for j, sid in enumerate(self._ids):
@@ -774,6 +766,10 @@ class BestEstimator:
                 unlearned.append(j)
                 limit = self._never
             limits.append(limit)
+            if background is not None:
+                mask = background.unseen(sid, z)
+                if mask is not None:
+                    unseen.append((j, mask))
             if frame.ambient_per_spad is not None:
                 ambient.append(float(np.add.reduce(frame.ambient_per_spad)) / z)
         # Both sensors' zones as one fused array per quantity (two concatenations).
@@ -800,6 +796,9 @@ class BestEstimator:
             out = zone_mask & ~((pts[:, 0] >= x0) & (pts[:, 0] <= x1)
                                 & (pts[:, 1] >= y0) & (pts[:, 1] <= y1))
             key |= out * np.uint16(_K_OUTSIDE)
+        for j, mask in unseen:
+            np.bitwise_or(key[j * z:(j + 1) * z], _K_UNSEEN, out=key[j * z:(j + 1) * z],
+                          where=mask)
         for j in missing:
             key[j * z:(j + 1) * z] = _K_MISSING
         packed = key.tobytes()
@@ -936,7 +935,7 @@ class BestEstimator:
                          [j for j, c in enumerate(counts) if c],
                          self._sigma_factor[key[idx]], self._ray_sums[idx], empty, free,
                          {sid: self._reasons(code, j) for j, sid in enumerate(self._ids)},
-                         *self._grouping(idx, counts))
+                         *self._grouping(idx, counts), (key & _K_UNSEEN) != 0)
         if len(self._selections) > 1024:  # the same few patterns recur frame after frame
             self._selections.clear()
         self._selections[packed] = sel
@@ -958,9 +957,9 @@ class BestEstimator:
             if pos.size == 0:
                 out.append(())
                 continue
-            cols = self._upright_col[idx[pos]]
+            cols = self._bearing_col[idx[pos]]
             order = np.argsort(cols, kind="stable")
-            breaks = np.flatnonzero(np.diff(cols[order]) > 1) + 1
+            breaks = np.flatnonzero(np.diff(cols[order]) > 1.5) + 1
             out.append(tuple(np.sort(part) for part in np.split(pos[order], breaks)))
         return tuple(out)
 
@@ -989,7 +988,7 @@ class BestEstimator:
                 if pos.size < 2 or float(d.max() - d.min()) <= limit:
                     parts.append(pos)
                     continue
-                cols = self._upright_col[sel.idx[pos]]
+                cols = self._bearing_col[sel.idx[pos]]
                 ucols = np.unique(cols)
                 med = np.array([np.median(d[cols == c]) for c in ucols])
                 cuts = np.flatnonzero(np.abs(np.diff(med)) > limit)
@@ -1052,7 +1051,7 @@ class BestEstimator:
                          [j for j, c in enumerate(counts) if c], sel.sigma_factor[keep],
                          sel.rays[keep], sel.empty, sel.free,
                          {sid: self._reasons(code, j) for j, sid in enumerate(self._ids)},
-                         *self._grouping(idx, counts))
+                         *self._grouping(idx, counts), sel.unseen)
         if len(self._restrictions) > 512:
             self._restrictions.clear()
         self._restrictions[key] = out
@@ -1068,7 +1067,10 @@ class BestEstimator:
         Each pairing's initial guess (the two ranges intersected, as for one target) must
         lie inside the tracked area and in the direction each group is seen from: the
         wrong pairing of two objects puts the guess where neither sensor looks. Near the
-        tracker's prediction is preferred."""
+        tracker's prediction is preferred, but an object that appeared in front of the
+        learned empty scene goes before one standing where the empty scene was never
+        seen (it stood there from the first frame: it may be part of the scene; once it
+        is not the target, the background learns it)."""
         radius = self.rig.target_radius_mm
         options: list[list[int]] = [list(range(len(g))) or [-1] for g in groups_of]
         centroids: dict[tuple[int, int], tuple[float, float]] = {}
@@ -1078,7 +1080,10 @@ class BestEstimator:
                 sums = obs[pos] @ sel.rays[pos][:, 2 * j:2 * j + 2]
                 centroids[(j, g)] = (ox + float(sums[0]) / pos.size,
                                      oy + float(sums[1]) / pos.size)
+        unseen = {key: float(np.mean(sel.unseen[sel.idx[pos]]))
+                  for key, pos in ((jg, groups_of[jg[0]][jg[1]]) for jg in centroids)}
         scored: list[tuple[float, tuple[int, ...], tuple[float, float]]] = []
+        stale: set[tuple[int, ...]] = set()
         for choice in itertools.product(*options):
             seen = [j for j, g in enumerate(choice) if g >= 0]
             if not seen:
@@ -1099,11 +1104,14 @@ class BestEstimator:
                 score += 25.0  # one sensor alone: only when no pairing fits
             if not self._inside(*guess):
                 score += 1e4
+            if max(unseen[(j, choice[j])] for j in seen) > 0.5:
+                stale.add(tuple(choice))
             scored.append((score, tuple(choice), guess))
         scored.sort(key=lambda item: item[0])
-        chosen = scored[0]
+        fresh = [c for c in scored if c[0] < 100.0 and c[1] not in stale]
+        chosen = fresh[0] if fresh and scored[0][1] in stale else scored[0]
         if hint is not None:
-            near = [c for c in scored if c[0] < 100.0
+            near = [c for c in (fresh or scored) if c[0] < 100.0
                     and math.hypot(c[2][0] - hint[0], c[2][1] - hint[1]) < 250.0]
             if near:
                 chosen = min(near, key=lambda c: math.hypot(c[2][0] - hint[0],

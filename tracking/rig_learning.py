@@ -833,7 +833,7 @@ class RigLearner:
         inv_sig = 1.0 / ev.sigma_mm
         d = ev.reading_mm
         pitch = self._pitch_rad[ts]
-        tan_el = np.tan(estimator.zone_angles_rad[1][zr])
+        tan_el = estimator.zone_tan_elevation[zr]
         s_pitch = np.cos(pitch) - tan_el * np.sin(pitch)
         q1 = estimator.zone_convention[zr] - 1.0
         mix = 1.0 + self._applied[_MIX] * q1

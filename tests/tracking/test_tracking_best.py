@@ -109,22 +109,24 @@ def test_resolution_mismatch_is_a_clear_error() -> None:
         est.estimate({"left": hand_frame("left", {1: 500.0}), "right": None}, 0.0)
 
 
-def test_pitched_rig_uses_the_sampled_model_and_still_tracks() -> None:
-    # A rig whose nominal pose is pitched cannot use the continuous (level) model; the
-    # estimator falls back to the sampled cone. The simulator renders the same pitched
-    # rig (measured: 0.7 mm off at this spot), so the fit must land within 2 mm.
+@pytest.mark.parametrize(("pitch", "roll"), [(3.0, 0.0), (0.0, 135.0), (2.0, -43.0)])
+def test_pitched_or_rolled_rig_uses_the_continuous_model_and_tracks(pitch: float,
+                                                                    roll: float) -> None:
+    # A rig whose stated pose is pitched or rolled (the paper's brackets: 135 deg) uses the
+    # same continuous cone model as a level one (tracking.cone), not the sampled one. The
+    # simulator renders the same rig noise-free, so the fit must land within 2 mm.
     from dataclasses import replace
 
     from drivers.sim.scene import Scene
 
     scene = Scene.paper_rig((450.0, 500.0), noise=False, physics="ideal")
-    pitched = replace(scene.rig, sensors=tuple(replace(p, pitch_deg=3.0)
-                                               for p in scene.rig.sensors))
-    scene = replace(scene, rig=pitched, _cache={})
+    posed = replace(scene.rig, sensors=tuple(replace(p, pitch_deg=pitch, roll_deg=roll)
+                                             for p in scene.rig.sensors))
+    scene = replace(scene, rig=posed, _cache={})
     empty = replace(scene, targets=[], _cache={})
     bg = BackgroundModel()
     bg.capture([{s: empty.measure(s, 64, 0.0) for s in ("left", "right")}])
-    est = BestEstimator(replace(pitched, resolution=64))
-    assert est._arc is None and est._sampled is not None
+    est = BestEstimator(replace(posed, resolution=64))
+    assert est._cone is not None and est._sampled is None
     r = est.estimate({s: scene.measure(s, 64, 0.0) for s in ("left", "right")}, 0.0, bg)
     assert r.valid and np.hypot(r.x_mm - 450.0, r.y_mm - 500.0) < 2.0
