@@ -10,9 +10,17 @@ LPn pin (``bus.lpn(sensor_id).set_value(0|1)``; low = the chip ignores I2C), as 
 address-change procedure. If two chips answer the same address their read data is ANDed,
 as open-drain lines would.
 
-Time: frames are paced on ``clock`` (``time.monotonic`` by default, :class:`ManualClock` for
-tests); ``scene_clock`` gives the scene time passed to ``scene.measure`` (default: seconds
-since the bus was made, on ``clock``).
+Time (:mod:`drivers.emulator_timing`): every transfer costs its wire time at the configured
+bus clock (``bus_timing``), and the chips take time for what they do (``chip_timing``).
+With a :class:`ManualClock` (tests) the bus moves that clock on by each transfer's time, so
+a whole boot takes its real virtual second in microseconds of CPU; with the default
+``time.monotonic`` the call blocks for that long, as ``i2c_rdwr`` does on a Pi.
+``scene_clock`` gives the scene time passed to ``scene.measure`` (default: seconds since
+the bus was made, on ``clock``).
+
+Besides the smbus2 methods the bus offers CircuitPython's ``busio.I2C`` ones
+(``try_lock``, ``unlock``, ``writeto``, ``readfrom_into``, ``writeto_then_readfrom``,
+``scan``), so Blinka/CircuitPython ports run against it unchanged too.
 
 Faults (:class:`FaultController`, ``bus.faults``) for the reliability work; each is armed
 for N events or, with ``count=None``, until cleared.
@@ -28,7 +36,8 @@ from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
 
-from drivers.emulator_chip import ACCEPTED_IMAGES, ChipImage, EmulatedChip
+from drivers.emulator_chip import PUBLISHED_IMAGES, ChipImage, EmulatedChip
+from drivers.emulator_timing import BusTiming, ChipTiming
 from drivers.registers import MAX_I2C_MESSAGE
 
 I2C_M_RD = 0x0001
@@ -49,6 +58,19 @@ class ManualClock:
         self.now_s += max(0.0, seconds)
 
     sleep = advance
+
+
+def _spender(clock: Callable[[], float]) -> Callable[[float, float], None]:
+    """How the bus spends a transfer's time: move a virtual clock, or block in real time."""
+    advance = getattr(clock, "advance", None)
+    if callable(advance):
+        return lambda _start_s, seconds: advance(seconds)
+
+    def block(start_s: float, seconds: float) -> None:
+        left = start_s + seconds - clock()
+        if left > 0:
+            time.sleep(left)
+    return block
 
 
 @dataclass
@@ -153,37 +175,50 @@ class LpnPin:
 
 
 class EmulatedBus:
-    """smbus2-compatible bus holding emulated VL53L7CX chips (see module doc)."""
+    """smbus2- and busio-compatible bus holding emulated VL53L7CX chips (see module doc)."""
 
     def __init__(self, scene: Any, sensor_id: str = "left", *,
                  sensor_ids: Iterable[str] | None = None,
                  clock: Callable[[], float] = time.monotonic,
                  scene_clock: Callable[[], float] | None = None,
-                 extra_images: dict[str, ChipImage] | None = None,
+                 bus_timing: BusTiming | None = None,
+                 chip_timing: ChipTiming | None = None,
+                 images: dict[str, ChipImage] | None = None,
+                 footer_bytes: int | None = None,
                  device_id: int = 0xF0, revision_id: int = 0x02,
                  nack_errno: int = errno.EREMOTEIO, bus_label: str = "emulated") -> None:
         self.scene = scene
         self.clock = clock
+        self.timing = bus_timing or BusTiming()
+        self._spend = _spender(clock)
         t0 = clock()
         self.scene_clock = scene_clock or (lambda: clock() - t0)
         self.nack_errno = nack_errno
         self.bus_label = bus_label
-        accepted = dict(ACCEPTED_IMAGES)
-        accepted.update(extra_images or {})
+        known = dict(PUBLISHED_IMAGES)
+        known.update(images or {})
         ids = tuple(sensor_ids) if sensor_ids is not None else (sensor_id,)
         self.chips: dict[str, EmulatedChip] = {}
         for n, sid in enumerate(ids):
             self.chips[sid] = EmulatedChip(
-                sid, self._measure, clock, self.scene_clock, accepted=accepted,
-                device_id=device_id, revision_id=revision_id, nvm_seed=n + 1)
+                sid, self._measure, self._scene_time, timing=chip_timing or ChipTiming(),
+                images=known, footer_bytes=footer_bytes, device_id=device_id,
+                revision_id=revision_id, nvm_seed=n + 1)
         self.faults = FaultController(self)
         self.transactions = 0
         self.bytes_written = 0
         self.bytes_read = 0
+        self.busy_s = 0.0
+        """Wire time spent so far (all transfers)."""
         self.closed = False
         self._lock = threading.Lock()
+        self._busio_locked = False
 
     # --- scene ------------------------------------------------------------------------------
+    def _scene_time(self, at_s: float) -> float:
+        """Scene time at bus time ``at_s`` (the scene clock is read now, then shifted)."""
+        return float(self.scene_clock()) - (self.clock() - at_s)
+
     def _measure(self, sensor_id: str, resolution: int, t_s: float, order: str,
                  seq: int) -> Any:
         try:
@@ -200,47 +235,57 @@ class EmulatedBus:
         return [self.chips[sensor_id]]
 
     def chip(self, sensor_id: str) -> EmulatedChip:
-        """The emulated chip (for tests that look inside)."""
-        return self._chips_for(sensor_id)[0]
+        """The emulated chip (for tests that look inside), brought up to the bus's time."""
+        chip = self._chips_for(sensor_id)[0]
+        with self._lock:
+            chip.settle(self.clock())
+        return chip
 
     def lpn(self, sensor_id: str) -> LpnPin:
         """The LPn pin of ``sensor_id``'s chip."""
         return LpnPin(self.chip(sensor_id))
 
-    # --- smbus2 interface ----------------------------------------------------------------------
-    def i2c_rdwr(self, *msgs: Any) -> None:
-        """Run messages in order like Linux ``I2C_RDWR`` (one transaction, repeated starts)."""
-        with self._lock:    # one transaction at a time, as the kernel serialises a bus
-            self._rdwr(msgs)
+    # --- one transfer: the only place that talks to the chips -----------------------------
+    def _transfer(self, parts: list[tuple[int, bool, bytes | int]]) -> list[bytes]:
+        """Messages ``(address, is_read, data or length)`` as one I2C transfer.
 
-    def _rdwr(self, msgs: tuple[Any, ...]) -> None:
+        Each message reaches the chip at the time its bytes are on the wire; the transfer's
+        whole time is spent (virtual clock moved on, or a real-time wait) before returning.
+        """
         if self.closed:
             raise OSError(errno.EBADF, "bus is closed")
-        if not msgs or len(msgs) > MAX_MSGS:
-            raise OSError(errno.EINVAL, f"I2C_RDWR takes 1-{MAX_MSGS} messages")
-        for msg in msgs:
-            if msg.len > MAX_I2C_MESSAGE:
-                raise OSError(errno.EINVAL, f"message of {msg.len} bytes: i2c-dev refuses "
-                              f"more than {MAX_I2C_MESSAGE}")
+        start_s = self.clock()
+        lengths = [p[2] if isinstance(p[2], int) else len(p[2]) for p in parts]
+        total_s = self.timing.transfer_s(lengths)
         self.transactions += 1
-        self._check_faults([(m.addr, bool(m.flags & I2C_M_RD)) for m in msgs])
-        for msg in msgs:
-            chips = self._responders(msg.addr)
-            if msg.flags & I2C_M_RD:
-                data = chips[0].read(msg.len)
-                for other in chips[1:]:
-                    data = bytes(a & b for a, b in zip(data, other.read(msg.len),
-                                                       strict=True))
-                ctypes.memmove(msg.buf, data, msg.len)
-                self.bytes_read += msg.len
-            else:
-                payload = ctypes.string_at(msg.buf, msg.len)
-                for chip in chips:
-                    chip.write(payload)
-                self.bytes_written += msg.len
+        self.busy_s += total_s
+        try:
+            self._check_faults([(addr, is_read) for addr, is_read, _ in parts])
+            out: list[bytes] = []
+            at_s = start_s + self.timing.transfer_overhead_s
+            for (addr, is_read, data), n in zip(parts, lengths, strict=True):
+                chips = self._responders(addr)
+                first_byte_s = at_s + self.timing.message_s(0)
+                if is_read:
+                    got = chips[0].read(n, first_byte_s, self.timing.byte_s)
+                    for other in chips[1:]:   # open drain: several answering chips AND
+                        got = bytes(a & b for a, b in zip(
+                            got, other.read(n, first_byte_s, self.timing.byte_s),
+                            strict=True))
+                    out.append(got)
+                    self.bytes_read += n
+                else:
+                    assert not isinstance(data, int)
+                    for chip in chips:
+                        chip.write(data, first_byte_s)
+                    self.bytes_written += n
+                at_s += self.timing.message_s(n)
+            return out
+        finally:
+            self._spend(start_s, total_s)
 
     def _check_faults(self, parts: list[tuple[int, bool]]) -> None:
-        """Armed faults count transactions: each chip addressed is checked once."""
+        """Armed faults count transfers: each chip addressed is checked once."""
         reads: dict[int, bool] = {}
         for addr, is_read in parts:
             reads[addr] = reads.get(addr, False) or is_read
@@ -257,35 +302,95 @@ class EmulatedBus:
             raise OSError(self.nack_errno, f"no device acknowledges address 0x{addr:02x}")
         return chips
 
+    # --- smbus2 interface ----------------------------------------------------------------------
+    def i2c_rdwr(self, *msgs: Any) -> None:
+        """Run messages in order like Linux ``I2C_RDWR`` (one transaction, repeated starts)."""
+        if not msgs or len(msgs) > MAX_MSGS:
+            raise OSError(errno.EINVAL, f"I2C_RDWR takes 1-{MAX_MSGS} messages")
+        for msg in msgs:
+            if msg.len > MAX_I2C_MESSAGE:
+                raise OSError(errno.EINVAL, f"message of {msg.len} bytes: i2c-dev refuses "
+                              f"more than {MAX_I2C_MESSAGE}")
+        parts: list[tuple[int, bool, bytes | int]] = [
+            (m.addr, True, m.len) if m.flags & I2C_M_RD
+            else (m.addr, False, ctypes.string_at(m.buf, m.len)) for m in msgs]
+        with self._lock:    # one transaction at a time, as the kernel serialises a bus
+            answers = iter(self._transfer(parts))
+        for msg in msgs:
+            if msg.flags & I2C_M_RD:
+                ctypes.memmove(msg.buf, next(answers), msg.len)
+
     def write_byte_data(self, i2c_addr: int, register: int, value: int,
                         force: bool | None = None) -> None:
         """SMBus byte write: the chip sees 2 bytes, i.e. a bare 16-bit index."""
         with self._lock:
-            self._check_faults([(i2c_addr, False)])
-            for chip in self._responders(i2c_addr):
-                chip.write(bytes((register & 0xFF, value & 0xFF)))
+            self._transfer([(i2c_addr, False, bytes((register & 0xFF, value & 0xFF)))])
 
     def read_byte_data(self, i2c_addr: int, register: int, force: bool | None = None) -> int:
         """SMBus byte read: 1-byte index (latches the high byte), then one byte."""
         with self._lock:
-            self._check_faults([(i2c_addr, True)])
-            value = 0xFF
-            for chip in self._responders(i2c_addr):
-                chip.write(bytes((register & 0xFF,)))
-                value &= chip.read(1)[0]
-            return value
+            got = self._transfer([(i2c_addr, False, bytes((register & 0xFF,))),
+                                  (i2c_addr, True, 1)])
+        return got[0][0]
 
     def read_byte(self, i2c_addr: int, force: bool | None = None) -> int:
         """A one-byte read (what i2cdetect -r does to probe)."""
         with self._lock:
-            self._check_faults([(i2c_addr, True)])
-            value = 0xFF
-            for chip in self._responders(i2c_addr):
-                value &= chip.read(1)[0]
-            return value
+            return self._transfer([(i2c_addr, True, 1)])[0][0]
+
+    # --- CircuitPython busio.I2C interface (Blinka ports) -----------------------------------
+    def try_lock(self) -> bool:
+        """busio: take the bus for a sequence of transfers (always granted here)."""
+        if self._busio_locked:
+            return False
+        self._busio_locked = True
+        return True
+
+    def unlock(self) -> None:
+        self._busio_locked = False
+
+    def writeto(self, address: int, buffer: Any, *, start: int = 0,
+                end: int | None = None) -> None:
+        """busio: one write message."""
+        data = bytes(memoryview(buffer)[start:end])
+        self._check_size(len(data))
+        with self._lock:
+            self._transfer([(address, False, data)])
+
+    def readfrom_into(self, address: int, buffer: Any, *, start: int = 0,
+                      end: int | None = None) -> None:
+        """busio: one read message into ``buffer[start:end]``."""
+        view = memoryview(buffer)[start:end]
+        self._check_size(len(view))
+        with self._lock:
+            view[:] = self._transfer([(address, True, len(view))])[0]
+
+    def writeto_then_readfrom(self, address: int, out_buffer: Any, in_buffer: Any, *,
+                              out_start: int = 0, out_end: int | None = None,
+                              in_start: int = 0, in_end: int | None = None) -> None:
+        """busio: a write then a read with a repeated start."""
+        data = bytes(memoryview(out_buffer)[out_start:out_end])
+        view = memoryview(in_buffer)[in_start:in_end]
+        self._check_size(max(len(data), len(view)))
+        with self._lock:
+            view[:] = self._transfer([(address, False, data), (address, True, len(view))])[1]
+
+    def scan(self) -> list[int]:
+        """busio: addresses that acknowledge."""
+        return sorted({c.address for c in self.chips.values() if c.lpn_high})
+
+    @staticmethod
+    def _check_size(n: int) -> None:
+        if n > MAX_I2C_MESSAGE:
+            raise OSError(errno.EINVAL, f"message of {n} bytes: i2c-dev refuses more than "
+                          f"{MAX_I2C_MESSAGE}")
 
     def close(self) -> None:
         self.closed = True
+
+    def deinit(self) -> None:
+        """busio name for close."""
+        self.close()
 
     def __enter__(self) -> EmulatedBus:
         return self

@@ -2,30 +2,45 @@
 
 Written from ST's documented ULD sequence (``vl53l7cx-protocol.md``), not from our driver:
 each behaviour below names the ULD step it serves. The bus (:mod:`drivers.emulator`) hands
-this class whole I2C messages; the chip keeps the 16-bit register pointer, the page register,
-the boot state, emulated firmware RAM, the UI mailbox, a DCI store and the result stream.
+this class whole I2C messages with the time each one starts on the wire; the chip keeps the
+16-bit register pointer, the page register, the boot state, emulated firmware RAM, the UI
+mailbox, a DCI store and the result stream. Everything the chip does takes time
+(:mod:`drivers.emulator_timing`): an event queue runs each state change when it is due, at
+the first bus access at or after that time.
+
+Like silicon, the chip runs any 86016-byte image that was written completely: its boot
+check is that every byte of the three download windows arrived since the reboot, not a list
+of hashes. Which ULD dialect the image speaks (DCI ids and block ids moved between ULD 1.x
+and 2.x) is known for ST's published images; for any other image it is inferred from the
+first generation-specific DCI id the host writes (ULD init writes PIPE_CONTROL).
 
 Where ST's sources leave a detail open, the choice is marked *assumption*:
 
 * the UI status word after a mailbox command is ``[command kind, 0x03, 0x00, 0x00]`` (ST
-  polls byte 1 == 3 after writes, byte 0 == 2 after the NVM command, whose kind is 2);
-* GO2 status 0x0006 reads 0x00 on the first read after the MCU reset and 0x01 ("booted")
-  afterwards, which satisfies both ST's newer boot loop and the older "== 0" poll at once;
+  polls byte 1 == 3 after writes, byte 0 == 2 after the NVM command, whose kind is 2); until
+  a command completes, the previous status and answer stay readable;
+* a command word written while the previous command is still running is ignored;
+* GO2 status 0x0006 reads 0x00 while the MCU boots and 0x01 ("booted") afterwards, which
+  satisfies both ST's newer boot loop and the older "== 0" poll;
 * a frame is ``[status word][8 bytes, frame id at 10-11][START header]`` then the enabled
   blocks, then ``footer - 12`` bytes ending in the frame id (so the ULD's header/footer id
-  check passes); the footer length (20 or 24) belongs to the firmware image;
+  check passes); the footer length belongs to the firmware: 20 bytes for ST's L5CX ULD 1.x
+  images, 24 for every L7CX ULD and every 2.x image, and 24 for an unknown image;
 * ranging frequencies above the chip's maximum are paced at that maximum.
 """
 
 from __future__ import annotations
 
 import hashlib
+import heapq
+import itertools
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from drivers import registers as R
+from drivers.emulator_timing import ChipTiming
 from tracking.frames import ZoneFrame
 
 SceneMeasure = Callable[[str, int, float, str, int], ZoneFrame]
@@ -34,23 +49,32 @@ SceneMeasure = Callable[[str, int, float, str, int], ZoneFrame]
 
 @dataclass(frozen=True)
 class ChipImage:
-    """What the emulated chip knows about a firmware image it accepts."""
+    """What the firmware image makes the chip do differently: its dialect and footer."""
 
-    generation: str
+    generation: str | None
+    """``None``: not known from the image; inferred from the host's DCI ids."""
     footer_bytes: int
 
 
-# Images the emulated chip boots, keyed by sha256 prefix: the published ULD images (their
-# identity, not their content, is what the chip's boot check needs here).
-ACCEPTED_IMAGES: dict[str, ChipImage] = {
+PUBLISHED_IMAGES: dict[str, ChipImage] = {
+    # sha256[:16] of ST's published images -> how that firmware behaves (protocol notes
+    # sections 3 and 4: the L5CX 1.x ULDs size frames with a 20-byte footer, L7CX with 24)
     "c60c61742a138934": ChipImage("1.x", 20),
     "fc5e0c9b712e483b": ChipImage("1.x", 20),
     "8983309c54e00f78": ChipImage("1.x", 24),
     "c4befc0fe154bcea": ChipImage("2.x", 24),
 }
+UNKNOWN_IMAGE_FOOTER = 24
+"""Every L7CX ULD (1.2.3, 2.0.0) and every 2.x image frames with 24 bytes after the blocks."""
 
 _MAX_HZ = {16: 60, 64: 15}
-_PER_ZONE = range(*R.PER_ZONE_IDX_RANGE)
+_GEN_SPECIFIC_IDS: dict[int, str] = {
+    dci: gen for gen, ids in R.GEN_IDS.items()
+    for dci in (ids.single_range, ids.output_config, ids.output_enables, ids.output_list,
+                ids.pipe_control)
+}
+_WINDOWS = {page: (offset, length) for page, offset, length in R.FIRMWARE_PAGES}
+_CACHED_FRAMES = 4
 
 
 def swap_words(data: bytes) -> bytes:
@@ -102,9 +126,12 @@ class EmulatedChip:
 
     sensor_id: str
     measure: SceneMeasure
-    clock: Callable[[], float]
-    scene_time: Callable[[], float]
-    accepted: dict[str, ChipImage] = field(default_factory=lambda: dict(ACCEPTED_IMAGES))
+    scene_time: Callable[[float], float]
+    """Bus time -> scene time (what ``scene.measure`` is asked for)."""
+    timing: ChipTiming = field(default_factory=ChipTiming)
+    images: dict[str, ChipImage] = field(default_factory=lambda: dict(PUBLISHED_IMAGES))
+    footer_bytes: int | None = None
+    """Overrides the footer of every image (tests of hosts that must adapt to it)."""
     device_id: int = R.DEVICE_ID
     revision_id: int = R.REVISION_ID
     nvm_seed: int = 0
@@ -114,6 +141,7 @@ class EmulatedChip:
 
     def __post_init__(self) -> None:
         self._nvm = _factory_nvm(self.nvm_seed)
+        self._order = itertools.count()
         self.power_on()
 
     # --- power ---------------------------------------------------------------------------
@@ -123,34 +151,64 @@ class EmulatedChip:
         self.page = R.PAGE_BOOT
         self.pointer = 0
         self.regs: dict[tuple[int, int], int] = {}
+        self.now_s = getattr(self, "now_s", 0.0)   # time goes on through a power cycle
+        self._events: list[tuple[float, int, Callable[[], None]]] = []
         self.go2 = 0x00
         self.go2_1 = 0x00
         self.fw_status = 0x00
         self.reboot_pulse = False
         self.rom_booted = False
-        self.fw_ram = bytearray(R.FIRMWARE_SIZE)
-        self.fw_written = False
-        self.image: ChipImage | None = None
-        self.mcu_running = False
-        self.mcu_boot_reads = 0
+        self._reset_firmware()
         self.mailbox = bytearray(R.UI_CMD_END + 1 - R.UI_CMD_STATUS)
+        self.busy_until_s = 0.0
+        self.commands_ignored = 0
+
+    def _reset_firmware(self) -> None:
+        self.fw_ram = bytearray(R.FIRMWARE_SIZE)
+        self.fw_seen = np.zeros(R.FIRMWARE_SIZE, dtype=bool)
+        self.image: ChipImage | None = None
+        self.inferred_generation: str | None = None
+        self.mcu_running = False
         self.dci: dict[int, bytes] = {}
         self.ranging = False
         self.t_start = 0.0
         self.period_s = 1.0
         self.layout: _Layout | None = None
-        self.frame_cache: tuple[int, bytes] | None = None
+        self.frames: dict[int, bytes] = {}
+        self.last_k = -1
         self.stream_offset = 0
         self.stuck_at: int | None = None
         self.frames_built = 0
 
     @property
     def generation(self) -> str | None:
-        return self.image.generation if self.image else None
+        """The ULD dialect the running firmware speaks (None: not known yet)."""
+        if self.image is None:
+            return None
+        return self.image.generation or self.inferred_generation
+
+    @property
+    def footer(self) -> int:
+        if self.footer_bytes is not None:
+            return self.footer_bytes
+        return self.image.footer_bytes if self.image else UNKNOWN_IMAGE_FOOTER
+
+    # --- time ------------------------------------------------------------------------------
+    def _after(self, delay_s: float, action: Callable[[], None]) -> None:
+        heapq.heappush(self._events, (self.now_s + delay_s, next(self._order), action))
+
+    def settle(self, now_s: float) -> None:
+        """Run every state change due by ``now_s``, in order, each at its own time."""
+        while self._events and self._events[0][0] <= now_s:
+            due, _, action = heapq.heappop(self._events)
+            self.now_s = max(self.now_s, due)
+            action()
+        self.now_s = max(self.now_s, now_s)
 
     # --- I2C message interface (called by the bus) ----------------------------------------
-    def write(self, data: bytes) -> None:
+    def write(self, data: bytes, now_s: float) -> None:
         """A write message: 2 index bytes (big-endian, sets the pointer) then data."""
+        self.settle(now_s)
         if len(data) < 2:
             # A 1-byte write cannot form a 16-bit index; the chip latches the high byte.
             if data:
@@ -166,7 +224,7 @@ class EmulatedChip:
             self.page = payload[-1]
             self.pointer = index + len(payload)
             return
-        if self.page in (0x09, 0x0A, 0x0B):
+        if self.page in _WINDOWS:
             self._firmware_write(index, payload)
         elif self.page == R.PAGE_MAIN and index >= R.UI_CMD_STATUS:
             self._mailbox_write(index, payload)
@@ -175,8 +233,13 @@ class EmulatedChip:
                 self._register_write(self.page, index + k, value)
         self.pointer = index + len(payload)
 
-    def read(self, length: int) -> bytes:
-        """A read message: bytes from the pointer on; the pointer keeps counting afterwards."""
+    def read(self, length: int, now_s: float, byte_s: float = 0.0) -> bytes:
+        """A read message: bytes from the pointer on; the pointer keeps counting afterwards.
+
+        ``byte_s`` is the wire time of one byte: a result-stream read that is still running
+        when a new frame lands returns that frame's bytes from there on.
+        """
+        self.settle(now_s)
         start = self.pointer
         self.pointer = (start + length) & 0xFFFF
         if start == R.PAGE_SELECT:
@@ -186,7 +249,7 @@ class EmulatedChip:
                 lo = start - R.UI_CMD_STATUS
                 chunk = bytes(self.mailbox[lo:lo + length])
                 return chunk + bytes(length - len(chunk))
-            return self._stream_read(start, length)
+            return self._stream_read(start, length, now_s, byte_s)
         return bytes(self._register_read(self.page, start + k) for k in range(length))
 
     # --- registers on pages 0 and 1 -------------------------------------------------------
@@ -199,19 +262,12 @@ class EmulatedChip:
             if reg == R.REG_I2C_ADDRESS:
                 return self.address
             if reg == R.REG_GO2_STATUS0:
-                return self._go2_read()        # boot polls, stop_ranging poll
+                return self.go2                # boot polls, stop_ranging poll
             if reg == R.REG_GO2_STATUS1:
                 return self.go2_1              # stop_ranging: 0x84 = stopped
         if page == R.PAGE_MCU and reg == R.REG_FW_STATUS:
             return self.fw_status              # "enable FW access" / "check FW" polls
         return self.regs.get((page, reg), 0)
-
-    def _go2_read(self) -> int:
-        if self.mcu_running and self.mcu_boot_reads == 0:
-            # ULD step 11 (MCU reset and wait boot): first read 0x00, then "booted" (bit 0).
-            self.mcu_boot_reads = 1
-            return 0x00
-        return self.go2
 
     def _register_write(self, page: int, reg: int, value: int) -> None:
         self.regs[(page, reg)] = value
@@ -220,16 +276,16 @@ class EmulatedChip:
         elif page == R.PAGE_MCU and reg == 0x0020 and value == 0x06:
             # ULD step 7 (wake up MCU): the boot ROM now waits for a firmware download.
             self.fw_status = 0x00
-        elif page == R.PAGE_MAIN and reg == 0x0003 and value == 0x0D:
+        elif page == R.PAGE_MAIN and reg == 0x0003 and value == 0x0D and self.rom_booted:
             # ULD steps 4 and 9 ("enable FW access", "check FW"): bit 4 of page-1 0x21 says
             # the boot ROM is ready / the downloaded image checked out.
-            if not self.rom_booted:
-                return
-            if not self.fw_written:
-                self.fw_status = R.FW_ACCESS_READY
+            if not self.fw_seen.any():
+                self._after(self.timing.fw_access_s, self._fw_access_ready)
             else:
-                self.image = self._check_image()
-                self.fw_status = R.FW_ACCESS_READY if self.image else 0x00
+                self._after(self.timing.fw_check_s, self._check_image)
+
+    def _fw_access_ready(self) -> None:
+        self.fw_status = R.FW_ACCESS_READY
 
     def _boot_register_write(self, reg: int, value: int) -> None:
         if reg == 0x000F and value == 0x43:
@@ -240,68 +296,88 @@ class EmulatedChip:
         elif reg == R.REG_I2C_ADDRESS:
             # ULD set_i2c_address: the chip answers at the new 7-bit address from now on.
             self.address = value & 0x7F
+        elif reg == 0x000B and value == 0x00 and self.rom_booted:
+            self.go2 = 0x00                    # ULD step 11: MCU held in reset
         elif reg == 0x000B and value == 0x01 and self.image is not None and self.rom_booted:
-            # ULD step 11 (reset MCU): the firmware starts.
-            self.mcu_running = True
-            self.mcu_boot_reads = 0
-            self.go2 = 0x01
-            self.mailbox[0:4] = bytes(4)
+            # ULD step 11 (reset MCU): the firmware starts after its boot time.
+            self.go2 = 0x00
+            self._after(self.timing.mcu_boot_s, self._mcu_booted)
         elif reg == 0x0014:
             if value == 0x01 and self.mcu_running:
                 # ULD stop_ranging "provoke MCU stop": GO2 bit 7, status1 0x84.
-                self.ranging = False
-                self.go2 |= 0x80
-                self.go2_1 = 0x84
+                self._after(self.timing.command_s, self._mcu_stopped)
             elif value == 0x00:
                 self.go2 &= 0x7F              # "undo MCU stop"
-        elif reg == R.REG_POWER:
-            pass                              # 0x04 wake / 0x05 xshut bypass; kept in regs
+
+    def _mcu_booted(self) -> None:
+        self.mcu_running = True
+        self.go2 = 0x01
+        self.mailbox[0:4] = bytes(4)
+
+    def _mcu_stopped(self) -> None:
+        self.ranging = False
+        self.go2 |= 0x80
+        self.go2_1 = 0x84
 
     def _software_reboot(self) -> None:
-        """ULD step 1-2: boot ROM restarts (GO2 = 0x01); firmware RAM must be reloaded."""
+        """ULD step 1-2: boot ROM restarts; firmware RAM must be reloaded."""
         self.reboot_pulse = False
+        self._events.clear()
+        self._reset_firmware()
+        self.rom_booted = False
+        self.go2 = 0x00
+        self.fw_status = 0x00
         if self.faults.boot_hang:
             return                             # fault: the boot ROM never comes up
+        self._after(self.timing.boot_rom_s, self._rom_ready)
+
+    def _rom_ready(self) -> None:
         self.rom_booted = True
         self.go2 = 0x01
-        self.fw_status = 0x00
-        self.fw_ram[:] = bytes(R.FIRMWARE_SIZE)
-        self.fw_written = False
-        self.image = None
-        self.mcu_running = False
-        self.ranging = False
-        self.dci.clear()
-        self.layout = None
 
     def _firmware_write(self, index: int, payload: bytes) -> None:
         """ULD step 8: pages 0x09/0x0A/0x0B are windows onto the 86016-byte firmware RAM."""
-        base = {0x09: 0x0000, 0x0A: 0x8000, 0x0B: 0x10000}[self.page]
-        start = base + index
-        end = min(start + len(payload), R.FIRMWARE_SIZE)
-        if start < end:
-            self.fw_ram[start:end] = payload[:end - start]
-            self.fw_written = True
+        base, length = _WINDOWS[self.page]
+        end = min(index + len(payload), length)
+        if index < end:
+            self.fw_ram[base + index:base + end] = payload[:end - index]
+            self.fw_seen[base + index:base + end] = True
 
-    def _check_image(self) -> ChipImage | None:
-        """ULD step 9: the chip only runs an image it recognises (here: by SHA-256)."""
-        return self.accepted.get(hashlib.sha256(self.fw_ram).hexdigest()[:16])
+    def _check_image(self) -> None:
+        """ULD step 9: the boot ROM accepts an image once every byte of it has arrived."""
+        if not self.fw_seen.all():
+            self.fw_status = 0x00
+            return
+        sha = hashlib.sha256(self.fw_ram).hexdigest()[:16]
+        self.image = self.images.get(sha, ChipImage(None, UNKNOWN_IMAGE_FOOTER))
+        self.fw_status = R.FW_ACCESS_READY
 
     # --- UI mailbox (page 2, 0x2C00-0x2FFF) ---------------------------------------------
     def _mailbox_write(self, index: int, payload: bytes) -> None:
         lo = index - R.UI_CMD_STATUS
         hi = min(lo + len(payload), len(self.mailbox))
         self.mailbox[lo:hi] = payload[:hi - lo]
-        if index + len(payload) - 1 >= R.UI_CMD_WORD and self.mcu_running:
-            self._execute()
+        if index + len(payload) - 1 >= R.UI_CMD_END and self.mcu_running:
+            self._command_written()
+
+    def _command_written(self) -> None:
+        """A write ending at 0x2FFF hands the command ``[kind, op, len]`` to the MCU."""
+        if self.now_s < self.busy_until_s:
+            self.commands_ignored += 1         # assumption: the MCU is busy; lost
+            return
+        word = bytes(self.mailbox[-4:])
+        kind, op, length = word[0], word[1], (word[2] << 8) | word[3]
+        body_lo = len(self.mailbox) - 4 - length
+        body = bytes(self.mailbox[max(body_lo, 0):len(self.mailbox) - 4])
+        delay = self.timing.latency_s(kind, op, length)
+        self.busy_until_s = self.now_s + delay
+        self._after(delay, lambda: self._execute(word, body, body_lo))
 
     def _set_status(self, kind: int, error: int = 0) -> None:
         self.mailbox[0:4] = bytes((kind, 0x03, error, 0x00))
 
-    def _execute(self) -> None:
-        """A write reaching 0x2FFF runs the command word ``[kind, op, len_hi, len_lo]``."""
-        word = self.mailbox[-4:]
-        kind, op, length = word[0], word[1], (word[2] << 8) | word[3]
-        body_lo = len(self.mailbox) - 4 - length
+    def _execute(self, word: bytes, body: bytes, body_lo: int) -> None:
+        kind, op = word[0], word[1]
         if op == 0x03:
             self._start_ranging()              # ULD start_ranging step 5
             self._set_status(kind)
@@ -309,7 +385,6 @@ class EmulatedChip:
         if body_lo < 4 or op not in (0x01, 0x02):
             self._set_status(kind, error=0xFF)  # malformed command: MCU error
             return
-        body = bytes(self.mailbox[body_lo:len(self.mailbox) - 4])
         blocks = self._parse_blocks(body, with_data=(op == 0x01))
         if blocks is None:
             self._set_status(kind, error=0xFF)
@@ -318,13 +393,15 @@ class EmulatedChip:
             # DCI write, offset data, xtalk data, default configuration: lists of blocks.
             for idx, _header, data in blocks:
                 self.dci[idx] = data
+                if self.inferred_generation is None and idx in _GEN_SPECIFIC_IDS:
+                    self.inferred_generation = _GEN_SPECIFIC_IDS[idx]
         else:
             # DCI read and the NVM command: answer header + data per block at 0x2C04.
             out = bytearray()
             for idx, header, _data in blocks:
                 size = _block_size(header)
                 out += header.to_bytes(4, "big") + self._dci_value(idx, size)
-            out += R.DCI_FOOTER_TERMINATOR + bytes(word)
+            out += R.DCI_FOOTER_TERMINATOR + word
             self.mailbox[4:4 + len(out)] = out
         self._set_status(kind)
 
@@ -351,9 +428,8 @@ class EmulatedChip:
     def _dci_value(self, idx: int, size: int) -> bytes:
         if idx == R.DCI_UI_RANGE_DATA:
             # ULD start_ranging step 6: host uint16 at [8] = bytes per frame.
-            layout = self._layout()
             host = bytearray(12)
-            host[8:10] = layout.size.to_bytes(2, "little")
+            host[8:10] = self._layout().size.to_bytes(2, "little")
             return swap_words(bytes(host))[:size].ljust(size, b"\0")
         value = self._nvm.get(idx) if idx not in self.dci else self.dci[idx]
         return (value or b"")[:size].ljust(size, b"\0")
@@ -370,8 +446,7 @@ class EmulatedChip:
 
     def _layout(self) -> _Layout:
         """The frame layout from what the host wrote into OUTPUT_LIST / OUTPUT_ENABLES."""
-        assert self.image is not None
-        ids = R.GEN_IDS[self.image.generation]
+        ids = R.GEN_IDS[self.generation or "1.x"]
         resolution = self._resolution()
         if ids.output_list in self.dci:
             words = np.frombuffer(self._dci_value(ids.output_list, 48), ">u4")
@@ -381,29 +456,33 @@ class EmulatedChip:
                 config = np.frombuffer(swap_words(self._dci_value(ids.output_config, 8)), "<u4")
                 words = words[:max(0, min(int(config[1]) - 1, len(words)))]
         else:
-            words = np.array(R.output_list(self.image.generation), dtype=np.uint32)
+            words = np.array(R.output_list(self.generation or "1.x"), dtype=np.uint32)
             enables = np.array([0xFFF, 0, 0, 0xC0000000], dtype=np.uint32)
         headers = [int(w) for i, w in enumerate(words)
                    if w != 0 and (int(enables[i // 32]) >> (i % 32)) & 1 and (w & 0xF) != 0xD]
-        size = 16 + sum(4 + _block_size(h) for h in headers) + self.image.footer_bytes - 12
+        size = 16 + sum(4 + _block_size(h) for h in headers) + self.footer - 12
         return _Layout(headers, size, resolution)
 
     def _start_ranging(self) -> None:
         self.layout = self._layout()
         freq = self._host(R.DCI_FREQ_HZ, 4)[1] or 1
-        self.period_s = 1.0 / min(freq, _MAX_HZ[self.layout.resolution])
-        self.t_start = self.clock()
+        self.period_s = (1.0 + self.timing.oscillator_ppm * 1e-6) / min(
+            freq, _MAX_HZ[self.layout.resolution])
+        self.t_start = self.now_s
         self.ranging = True
-        self.frame_cache = None
+        self.frames.clear()
+        self.last_k = -1
         self.stuck_at = None
 
-    def _frame_index(self) -> int:
-        """Index of the newest completed frame (-1: none yet)."""
-        if not self.ranging and self.frame_cache is None:
-            return -1
+    def _k_at(self, t_s: float) -> int:
+        """Index of the newest frame completed by ``t_s`` (-1: none yet)."""
+        return int((t_s - self.t_start) / self.period_s) - 1
+
+    def _frame_index(self, now_s: float) -> int:
+        """The newest frame as the host sees it now (faults applied; -1: none yet)."""
         if not self.ranging:
-            return self.frame_cache[0] if self.frame_cache else -1
-        k = int((self.clock() - self.t_start) / self.period_s) - 1
+            return self.last_k
+        k = self._k_at(now_s)
         faults = self.faults
         if faults.stuck is None or faults.stuck > 0:
             # Fault: data-ready stuck (stream count frozen at the frame seen when armed);
@@ -411,24 +490,41 @@ class EmulatedChip:
             if faults.stuck:
                 faults.stuck -= 1
             if self.stuck_at is None:
-                self.stuck_at = self.frame_cache[0] if self.frame_cache else max(k, -1)
+                self.stuck_at = self.last_k if self.last_k >= 0 else max(k, -1)
             return self.stuck_at
         self.stuck_at = None
         return k
 
-    def _stream_read(self, start: int, length: int) -> bytes:
+    def _stream_read(self, start: int, length: int, now_s: float, byte_s: float) -> bytes:
         """Result stream at page-2 0x0000: status word, then the frame (ULD data ready)."""
-        k = self._frame_index()
+        k = self._frame_index(now_s)
         if k < 0 or self.layout is None:
             head = bytes((0xFF, 0x00, 0x00, 0x00))
             return (head[start:] + bytes(length))[:length]
-        frame = self._frame(k)
-        chunk = frame[start:start + length]
-        return chunk + bytes(length - len(chunk))
+        last_k = k if self.stuck_at is not None or not self.ranging else self._k_at(
+            now_s + (length - 1) * byte_s)
+        if last_k == k:
+            self.last_k = k
+            frame = self._frame(k)
+            chunk = frame[start:start + length]
+            return chunk + bytes(length - len(chunk))
+        # A frame landed during the read: from that byte on the host gets the new one.
+        times = now_s + np.arange(length) * byte_s
+        ks = ((times - self.t_start) / self.period_s).astype(np.int64) - 1
+        out = np.zeros(length, dtype=np.uint8)
+        for kk in np.unique(ks):
+            landed = np.frombuffer(self._frame(int(kk)), dtype=np.uint8)
+            sel = np.flatnonzero(ks == kk)
+            src = sel + start
+            ok = src < len(landed)
+            out[sel[ok]] = landed[src[ok]]
+        self.last_k = int(ks[-1])
+        return out.tobytes()
 
     def _frame(self, k: int) -> bytes:
-        if self.frame_cache is not None and self.frame_cache[0] == k:
-            return self.frame_cache[1]
+        cached = self.frames.get(k)
+        if cached is not None:
+            return cached
         faults = self.faults
         if faults.stream_jump:
             self.stream_offset += faults.stream_jump
@@ -437,7 +533,9 @@ class EmulatedChip:
         if faults.corrupt_header:
             faults.corrupt_header -= 1
         frame = self._build_frame(k, corrupt)
-        self.frame_cache = (k, frame)
+        self.frames[k] = frame
+        while len(self.frames) > _CACHED_FRAMES:
+            del self.frames[min(self.frames)]
         return frame
 
     def _build_frame(self, k: int, corrupt: bool) -> bytes:
@@ -446,14 +544,14 @@ class EmulatedChip:
         Distances are the scene's, which follow the axial convention of contracts.md
         (along the optical axis, as ST states the chip reports).
         """
-        assert self.layout is not None and self.image is not None
+        assert self.layout is not None
         layout = self.layout
         res = layout.resolution
-        ids = R.GEN_IDS[self.image.generation]
+        ids = R.GEN_IDS[self.generation or "1.x"]
         order = "closest" if self._host(R.DCI_TARGET_ORDER, 4)[0] == 1 else "strongest"
         # the scene as it was when frame k completed, not when the host got round to it
-        late_s = max(0.0, self.clock() - (self.t_start + (k + 1) * self.period_s))
-        zf = self.measure(self.sensor_id, res, max(0.0, self.scene_time() - late_s), order, k)
+        done_s = self.t_start + (k + 1) * self.period_s
+        zf = self.measure(self.sensor_id, res, max(0.0, self.scene_time(done_s)), order, k)
         self.frames_built += 1
         nb = np.asarray(zf.nb_target_detected, dtype=np.int64)
         status = np.where(nb > 0, np.asarray(zf.target_status, dtype=np.int64), 0)
@@ -476,7 +574,8 @@ class EmulatedChip:
         for n, header in enumerate(layout.headers):
             idx = header >> 16
             size = _block_size(header)
-            wire_header = header ^ 0x0F000000 if corrupt and n == 0 else header
+            # fault: the first header's size field is damaged, so a walk goes astray
+            wire_header = header ^ 0x00000F00 if corrupt and n == 0 else header
             out += wire_header.to_bytes(4, "big")
             if idx == R.METADATA_IDX:
                 out += _metadata(size)
@@ -494,7 +593,7 @@ class EmulatedChip:
             info = np.iinfo(np.dtype(dtype))
             encoded = np.clip(host_vals, info.min, info.max).astype(dtype).tobytes()
             out += swap_words(encoded)
-        trailer = bytearray(self.image.footer_bytes - 12)
+        trailer = bytearray(max(self.footer - 12, 2))
         trailer[-2:] = bytes((frame_id & 0xFF, frame_id >> 8))
         out += trailer
         return bytes(out)

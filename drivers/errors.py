@@ -38,6 +38,10 @@ class DataError(DriverError):
     """A frame failed a consistency check (block header, frame id, stream count, size)."""
 
 
+class DuplicateFrame(DriverError):
+    """The frame read carries the stream count of the last one: nothing new, dropped."""
+
+
 class BusError(DriverError):
     """The bus itself failed (timeout, I/O error, bad transfer size)."""
 

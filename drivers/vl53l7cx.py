@@ -4,7 +4,18 @@ Follows ST's ULD sequence (``vl53l7cx-protocol.md`` sections 2, 5, 6), in its ow
 bus traffic goes through :meth:`VL53L7CX._write` and :meth:`VL53L7CX._read` (``i2c_rdwr``
 with a 16-bit big-endian register index); writes are split into ``chunk_bytes`` messages
 because Linux i2c-dev refuses one over 8192 bytes. OSErrors become typed errors in one place
-(:func:`drivers.errors.from_oserror`). Every poll is bounded (ST's 200 tries x 10 ms).
+(:func:`drivers.errors.from_oserror`). Every poll is bounded and timed as ST's: read, wait
+10 ms, then look at what was read (200 tries), so a status word still showing the previous
+command's answer is never acted on before the chip had its 10 ms. Reads, page selects and
+single firmware chunks are idempotent, so a NACK or timeout there is retried
+(``retries`` times, 1 ms apart) before it becomes an error; mailbox commands are not.
+
+Frames: the stream count is taken from each frame read (ST: ``streamcount = buf[0]``), so a
+frame that lands between data-ready and the read is not read twice; a frame whose stream
+count equals the last one's is a duplicate (:class:`DuplicateFrame`, counted). The frame
+size is the chip's own answer at start (DCI 0x5440), and decoding walks the block headers
+as ST does when they are not where the enabled outputs put them (unknown blocks are skipped
+and logged once).
 
 The driver speaks the dialect of the firmware it uploads (``FirmwareBundle.generation``:
 DCI ids and result block ids) and enables only the result blocks in ``outputs``, so a frame
@@ -13,6 +24,8 @@ carries as few bytes as possible (:attr:`VL53L7CX.bytes_per_frame`).
 
 from __future__ import annotations
 
+import dataclasses
+import errno
 import logging
 import time
 from collections.abc import Callable, Iterable
@@ -28,6 +41,7 @@ from drivers.errors import (
     BootTimeout,
     DataError,
     DriverError,
+    DuplicateFrame,
     FirmwareError,
     RangingTimeout,
     WrongDevice,
@@ -53,8 +67,29 @@ _ENTRY = {name: 3 + i for i, name in enumerate(R.OUTPUTS)}
 _DTYPE = {"ambient_per_spad": "<u4", "nb_spads_enabled": "<u4", "nb_target_detected": "u1",
           "signal_per_spad": "<u4", "range_sigma_mm": "<u2", "distance_mm": "<i2",
           "reflectance": "u1", "target_status": "u1"}
-_SCALE = {"ambient_per_spad": 2048.0, "signal_per_spad": 2048.0, "range_sigma_mm": 128.0,
-          "reflectance": 2.0}
+_SCALE = {"ambient_per_spad": 1 / 2048, "signal_per_spad": 1 / 2048, "range_sigma_mm": 1 / 128,
+          "reflectance": 0.5}
+"""ULD conversions; powers of two, so multiplying is exact (same result as ST's division)."""
+_RETRY_ERRNOS = {errno.EREMOTEIO, errno.ENXIO, errno.ETIMEDOUT, errno.EIO, errno.EAGAIN}
+MAX_FOOTER_BYTES = 64
+"""A frame footer longer than this means the firmware sizes frames another way (wrong
+dialect): every ULD uses 20 or 24."""
+MIN_FOOTER_BYTES = 8
+"""The footer must at least hold the frame id word."""
+
+
+@dataclass
+class DriverStats:
+    """What the driver absorbed or dropped instead of failing (health, selftest)."""
+
+    retries: int = 0
+    """Reads, page selects and firmware chunks repeated after a NACK or bus timeout."""
+    duplicates: int = 0
+    """Frames read twice (same stream count), dropped."""
+    corrupt: int = 0
+    """Frames that failed a consistency check (header walk, frame ids, stream count)."""
+    unknown_blocks: int = 0
+    """Result blocks with an idx the driver does not know, skipped."""
 
 
 def swap_words(data: bytes | bytearray) -> bytes:
@@ -67,11 +102,6 @@ def _grid_4x4_from_8x8(grid: NDArray[Any]) -> NDArray[Any]:
     (C integer division, truncating toward zero)."""
     sums = grid.astype(np.int64).reshape(4, 2, 4, 2).sum(axis=(1, 3)).ravel()
     return np.sign(sums) * (np.abs(sums) // 4)
-
-
-def _frozen(values: NDArray[Any]) -> NDArray[Any]:
-    values.setflags(write=False)
-    return values
 
 
 @dataclass(frozen=True, eq=False)
@@ -116,6 +146,28 @@ class FrameLayout:
     header_values: NDArray[np.uint32]
     blocks: dict[str, int] = field(default_factory=dict)
     """output name -> payload offset (``metadata`` included)."""
+    blocks_end: int = 0
+    """Offset of the first byte after the last block (the footer runs from there)."""
+    idx_names: dict[int, str] = field(default_factory=dict)
+    """block idx -> output name, for walking headers that are not where expected."""
+
+    @property
+    def footer_bytes(self) -> int:
+        """ST's "+20 / +24": the frame size minus the block headers and payloads."""
+        return self.size - self.blocks_end + 12
+
+    def with_size(self, size: int) -> FrameLayout:
+        """The same blocks with another total size (the chip's answer at start)."""
+        return dataclasses.replace(self, size=size)
+
+    @property
+    def header_words(self) -> NDArray[np.int64]:
+        return self.header_offsets // 4
+
+    @property
+    def header_bytes(self) -> bytes:
+        """The enabled headers as host-order words: one bytes compare checks them all."""
+        return self.header_values.astype("<u4").tobytes()
 
 
 def frame_layout(generation: str, resolution: int, outputs: Iterable[str],
@@ -130,6 +182,7 @@ def frame_layout(generation: str, resolution: int, outputs: Iterable[str],
     pos = 16
     size = 0
     names = ["start", "metadata", "common", *R.OUTPUTS]
+    idx_names = {int(h) >> 16: n for h, n in zip(entries, names, strict=True) if h >> 16}
     for i, header in enumerate(entries):
         if not (enable0 >> i) & 1:
             continue
@@ -148,10 +201,10 @@ def frame_layout(generation: str, resolution: int, outputs: Iterable[str],
             values.append(header)
             blocks[names[i]] = pos + 4
             pos += 4 + payload
-    size += footer_bytes
-    return FrameLayout(resolution, size, tuple(entries), (enable0, 0, 0, 0xC0000000),
-                       np.array(offsets, dtype=np.int64), np.array(values, dtype=np.uint32),
-                       blocks)
+    return FrameLayout(resolution, size + footer_bytes, tuple(entries),
+                       (enable0, 0, 0, 0xC0000000), np.array(offsets, dtype=np.int64),
+                       np.array(values, dtype=np.uint32), blocks, blocks_end=size + 12,
+                       idx_names=idx_names)
 
 
 class VL53L7CX:
@@ -163,7 +216,7 @@ class VL53L7CX:
                  sleep: Callable[[float], None] = time.sleep,
                  monotonic: Callable[[], float] = time.monotonic,
                  chunk_bytes: int = 4096, poll_tries: int = 200,
-                 poll_interval_s: float = 0.010) -> None:
+                 poll_interval_s: float = 0.010, retries: int = 2) -> None:
         unknown = sorted(set(outputs) - set(R.OUTPUTS))
         if unknown:
             raise ValueError(f"unknown output {unknown[0]!r}; known: {', '.join(R.OUTPUTS)}")
@@ -190,38 +243,53 @@ class VL53L7CX:
         self._last_stream: int | None = None
         self._last_frame_s = 0.0
         self._seq = 0
+        self._retries = retries
+        self._unknown_logged: set[int] = set()
+        self.stats = DriverStats()
         self.ranging = False
 
     # --- errors / raw I/O ---------------------------------------------------------------------
     def _err(self, cls: type[DriverError], message: str) -> DriverError:
         return cls(self.bus_label, self.address, message)
 
-    def _write(self, index: int, data: bytes | bytearray) -> None:
-        """Write ``data`` from ``index`` on, in chunks with the index advanced per chunk."""
+    def _transfer(self, doing: str, retry: bool, *msgs: Any) -> None:
+        """One ``i2c_rdwr``; an idempotent one is repeated on NACK/timeout (bounded)."""
+        attempts = 1 + (self._retries if retry else 0)
+        for attempt in range(attempts):
+            try:
+                self.bus.i2c_rdwr(*msgs)
+                return
+            except OSError as exc:
+                if attempt + 1 >= attempts or exc.errno not in _RETRY_ERRNOS:
+                    raise from_oserror(self.bus_label, self.address, exc, doing) from exc
+                self.stats.retries += 1
+                log.debug("bus %s 0x%02x: %s failed (%s); retrying", self.bus_label,
+                          self.address, doing, exc)
+                self._sleep(0.001)
+
+    def _write(self, index: int, data: bytes | bytearray, *, retry: bool = False) -> None:
+        """Write ``data`` from ``index`` on, in chunks with the index advanced per chunk.
+
+        ``retry``: the write is idempotent (page select, a firmware window), so a failed
+        chunk is sent again on its own.
+        """
         step = self._chunk - 2
-        try:
-            for pos in range(0, max(len(data), 1), step):
-                at = index + pos
-                self.bus.i2c_rdwr(i2c_msg.write(
-                    self.address, bytes((at >> 8 & 0xFF, at & 0xFF)) + data[pos:pos + step]))
-        except OSError as exc:
-            raise from_oserror(self.bus_label, self.address, exc,
-                               f"writing {len(data)} bytes at 0x{index:04x}") from exc
+        for pos in range(0, max(len(data), 1), step):
+            at = index + pos
+            self._transfer(f"writing {len(data)} bytes at 0x{index:04x}", retry,
+                           i2c_msg.write(self.address, bytes((at >> 8 & 0xFF, at & 0xFF))
+                                         + data[pos:pos + step]))
 
     def _read(self, index: int, length: int) -> bytes:
         """Read ``length`` bytes from ``index`` (index write + read, repeated start)."""
         out = bytearray()
-        try:
-            for pos in range(0, length, R.MAX_I2C_MESSAGE):
-                at = index + pos
-                n = min(R.MAX_I2C_MESSAGE, length - pos)
-                msg = i2c_msg.read(self.address, n)
-                self.bus.i2c_rdwr(i2c_msg.write(self.address, bytes((at >> 8, at & 0xFF))),
-                                  msg)
-                out += bytes(msg)
-        except OSError as exc:
-            raise from_oserror(self.bus_label, self.address, exc,
-                               f"reading {length} bytes at 0x{index:04x}") from exc
+        for pos in range(0, length, R.MAX_I2C_MESSAGE):
+            at = index + pos
+            n = min(R.MAX_I2C_MESSAGE, length - pos)
+            msg = i2c_msg.read(self.address, n)
+            self._transfer(f"reading {length} bytes at 0x{index:04x}", True,
+                           i2c_msg.write(self.address, bytes((at >> 8, at & 0xFF))), msg)
+            out += bytes(msg)
         return bytes(out)
 
     def _wr(self, index: int, value: int) -> None:
@@ -231,22 +299,31 @@ class VL53L7CX:
         return self._read(index, 1)[0]
 
     def _page(self, page: int) -> None:
-        self._wr(R.PAGE_SELECT, page)
+        self._write(R.PAGE_SELECT, bytes((page,)), retry=True)
 
     def _poll(self, size: int, pos: int, index: int, mask: int, expected: int, what: str,
               error: type[DriverError] = BootTimeout) -> None:
-        """ST's ``_poll_for_answer``: up to ``poll_tries`` reads ``poll_interval_s`` apart."""
-        for _ in range(self._poll_tries):
+        """ST's ``_poll_for_answer``: read, wait ``poll_interval_s``, then judge that read.
+
+        The wait comes before the verdict, as in ST's ULD: a status word that still shows
+        the previous command's answer is only trusted once the chip has had the interval
+        to replace it.
+        """
+        tries = 0
+        while True:
             data = self._read(index, size)
+            self._sleep(self._poll_interval_s)
+            if tries >= self._poll_tries:
+                raise self._err(error, f"timed out while {what}: register 0x{index:04x} "
+                                f"byte {pos} read 0x{data[pos]:02x}, waited for "
+                                f"0x{expected:02x} (mask 0x{mask:02x}) over "
+                                f"{self._poll_tries} polls")
             if size >= 4 and data[2] >= R.MCU_ERROR_MIN:
                 raise self._err(FirmwareError, f"firmware reported error 0x{data[2]:02x} "
                                 f"while {what}")
+            tries += 1
             if data[pos] & mask == expected:
                 return
-            self._sleep(self._poll_interval_s)
-        raise self._err(error, f"timed out while {what}: register 0x{index:04x} byte {pos} "
-                        f"read 0x{data[pos]:02x}, waited for 0x{expected:02x} (mask "
-                        f"0x{mask:02x}) over {self._poll_tries} polls")
 
     # --- presence -------------------------------------------------------------------------------
     def read_ids(self) -> tuple[int, int]:
@@ -368,7 +445,7 @@ class VL53L7CX:
             step = self._chunk - 2
             for pos in range(0, length, step):
                 n = min(step, length - pos)
-                self._write(pos, image[offset + pos:offset + pos + n])
+                self._write(pos, image[offset + pos:offset + pos + n], retry=True)
                 done += n
                 if progress is not None:
                     progress(done, len(image))
@@ -383,9 +460,9 @@ class VL53L7CX:
                 if status1:
                     raise self._err(BootTimeout, f"MCU boot failed (GO2 status1 0x{status1:02x})")
                 return
+            self._sleep(0.001)
             if go2 & 0x01:
                 return
-            self._sleep(0.001)
         log.debug("bus %s 0x%02x: MCU boot bit never set; continuing as ST's ULD does",
                   self.bus_label, self.address)
 
@@ -563,7 +640,8 @@ class VL53L7CX:
         return (self._layout or self._make_layout()).size
 
     def start_ranging(self) -> None:
-        """ULD start_ranging: output list, config and enables, then the start command."""
+        """ULD start_ranging: output list, config and enables, the start command, then the
+        frame size the chip itself will stream (DCI 0x5440), which the driver adopts."""
         assert self.firmware is not None
         ids = R.GEN_IDS[self.firmware.generation]
         self._resolution = self.get_resolution()
@@ -580,15 +658,28 @@ class VL53L7CX:
         self._poll(4, 1, R.UI_CMD_STATUS, 0xFF, 0x03, "starting ranging")
         check = self.dci_read(R.DCI_UI_RANGE_DATA, 12)
         chip_size = int.from_bytes(check[8:10], "little")
-        if chip_size != layout.size:
-            raise self._err(FirmwareError, f"the chip will stream {chip_size}-byte frames, the "
-                            f"driver expects {layout.size}: the firmware does not speak ULD "
-                            f"{self.firmware.generation} (wrong generation for this image?)")
-        self._layout = layout
+        self._layout = self._adopt_chip_size(layout, chip_size)
         self._stream_count = 255
         self._last_stream = None
         self._seq = 0
         self.ranging = True
+
+    def _adopt_chip_size(self, layout: FrameLayout, chip_size: int) -> FrameLayout:
+        """The chip's frame size wins over the image table's footer; nonsense is fatal."""
+        assert self.firmware is not None
+        footer = chip_size - layout.blocks_end + 12
+        if chip_size == layout.size:
+            return layout
+        if not MIN_FOOTER_BYTES <= footer <= MAX_FOOTER_BYTES:
+            raise self._err(FirmwareError, (
+                f"the chip will stream {chip_size}-byte frames, but the blocks the driver "
+                f"enabled take {layout.blocks_end - 12} bytes (footer {footer}): the "
+                f"firmware ({self.firmware.name}) does not speak ULD "
+                f"{self.firmware.generation}; re-import it with the other --generation"))
+        log.info("bus %s 0x%02x: the chip frames %d bytes (a %d-byte footer, %d expected "
+                 "for %s); using the chip's size", self.bus_label, self.address, chip_size,
+                 footer, layout.footer_bytes, self.firmware.name)
+        return layout.with_size(chip_size)
 
     def stop_ranging(self) -> None:
         """ULD stop_ranging: request an MCU stop unless it stopped by itself, then undo."""
@@ -637,62 +728,113 @@ class VL53L7CX:
             self._sleep(poll_s)
 
     def get_ranging_data(self) -> RangingResult:
-        """Read and decode the current frame (one read of :attr:`bytes_per_frame` bytes)."""
+        """Read and decode the current frame (one read of :attr:`bytes_per_frame` bytes).
+
+        Raises :class:`DuplicateFrame` when the chip still holds the frame read last time,
+        and :class:`DataError` for a frame that fails a check (both counted in ``stats``;
+        the driver stays usable).
+        """
         layout = self._layout
         if layout is None:
             raise self._err(DataError, "get_ranging_data before start_ranging")
         started_s = self._monotonic()
         raw = self._read(0x0000, layout.size)
+        # ST: the stream count is the frame's own. A frame that landed between the
+        # data-ready poll and this read is this one, and the next poll must not see it again.
+        self._stream_count = raw[0]
+        if raw[0] == self._last_stream:
+            self.stats.duplicates += 1
+            raise self._err(DuplicateFrame, f"frame with stream count {raw[0]} read twice")
         now = self._monotonic()
-        result = self.decode(raw, layout, now)
+        try:
+            result = self.decode(raw, layout, now)
+        except DataError:
+            self.stats.corrupt += 1
+            raise
         # The next stream-jump check measures from before this read: a thread stalled
         # between the chip's answer and the clock must not shrink the interval (issue 6).
         self._last_frame_s = started_s
         return result
 
     def decode(self, raw: bytes, layout: FrameLayout, now_s: float = 0.0) -> RangingResult:
-        """Vectorised decode of one wire-order frame, with the ULD's consistency checks."""
-        if len(raw) != layout.size:
-            raise self._err(DataError, f"frame of {len(raw)} bytes, expected {layout.size}")
-        stream = raw[0]
-        host = np.frombuffer(raw, np.uint8).reshape(-1, 4)[:, ::-1].ravel()
-        got = (host[layout.header_offsets].astype(np.uint32)
-               | host[layout.header_offsets + 1].astype(np.uint32) << 8
-               | host[layout.header_offsets + 2].astype(np.uint32) << 16
-               | host[layout.header_offsets + 3].astype(np.uint32) << 24)
-        bad = np.flatnonzero(got != layout.header_values)
-        if bad.size:
-            k = int(bad[0])
-            raise self._err(DataError, f"bad block header at byte {layout.header_offsets[k]}: "
-                            f"0x{int(got[k]):08x}, expected 0x{int(layout.header_values[k]):08x}")
-        header_id = int(host[8]) << 8 | int(host[9])
-        footer_id = int(host[layout.size - 4]) << 8 | int(host[layout.size - 3])
-        if header_id != footer_id:
-            raise self._err(DataError, f"corrupted frame: header id {header_id} != footer id "
-                            f"{footer_id}")
-        skipped = self._check_stream(stream, now_s)
+        """Vectorised decode of one wire-order frame, with the ULD's consistency checks.
+
+        Fast path: the block headers are exactly where the enabled outputs put them (one
+        bytes compare). Otherwise the headers are walked as ST's ``get_ranging_data`` does.
+        """
+        size = layout.size
+        if len(raw) != size:
+            raise self._err(DataError, f"frame of {len(raw)} bytes, expected {size}")
+        # ULD's corruption check: frame id in the header (wire 10-11) == footer (last 2)
+        if raw[10:12] != raw[size - 2:size]:
+            raise self._err(DataError, f"corrupted frame: header id {raw[11] << 8 | raw[10]} "
+                            f"!= footer id {raw[size - 1] << 8 | raw[size - 2]}")
+        words = np.frombuffer(raw, dtype=np.uint32).byteswap()   # ST's SwapBuffer
+        host = words.view(np.uint8)
+        if words[layout.header_words].tobytes() == layout.header_bytes:
+            blocks = layout.blocks
+        else:
+            blocks = self._walk_blocks(host, layout)
+        skipped = self._check_stream(raw[0], now_s)
         res = layout.resolution
         arrays: dict[str, Any] = {}
         for name in self.outputs:
-            if name == "motion_indicator":
+            off = blocks.get(name)
+            if off is None or name == "motion_indicator":
                 continue
-            off = layout.blocks[name]
-            dtype = np.dtype(_DTYPE[name])
-            values = host[off:off + res * dtype.itemsize].view(dtype)
+            dtype = _DTYPE[name]
+            values = host[off:off + res * np.dtype(dtype).itemsize].view(dtype)
             if name == "distance_mm":
-                arrays[name] = np.maximum(values / 4.0, 0.0)
+                values = np.maximum(values, 0) * 0.25
             elif name in _SCALE:
-                arrays[name] = values / _SCALE[name]
+                values = values * _SCALE[name]
             else:
-                arrays[name] = values.copy()
+                values = values.copy()
+            values.setflags(write=False)
+            arrays[name] = values
         nb = arrays["nb_target_detected"]
-        arrays["target_status"][nb == 0] = 255
-        meta_off = layout.blocks["metadata"]
-        temp = int(host[meta_off + 8].astype(np.int8))
+        status = np.maximum(arrays["target_status"], (nb == 0).view(np.uint8) * np.uint8(255))
+        status.setflags(write=False)
+        arrays["target_status"] = status
+        meta_off = blocks.get("metadata")
+        temp = 0 if meta_off is None else int(host[meta_off + 8:meta_off + 9].view(np.int8)[0])
         return RangingResult(
-            resolution=res, stream_count=stream, frame_id=header_id, seq=self._seq,
-            silicon_temp_degc=temp, frames_skipped=skipped,
-            **{k: _frozen(v) for k, v in arrays.items()})
+            resolution=res, stream_count=raw[0], frame_id=raw[11] << 8 | raw[10],
+            seq=self._seq, silicon_temp_degc=temp, frames_skipped=skipped, **arrays)
+
+    def _walk_blocks(self, host: NDArray[np.uint8], layout: FrameLayout) -> dict[str, int]:
+        """ST's header walk: from byte 16, ``[idx16 | size12 | type4]`` then the payload.
+
+        Known blocks must carry one value per zone; unknown ones are skipped (logged once
+        per idx). A header that runs past the blocks' end, a block of the wrong zone count
+        or a missing mandatory output is a :class:`DataError`.
+        """
+        blocks: dict[str, int] = {}
+        pos, end, res = 16, layout.blocks_end, layout.resolution
+        while pos < end:
+            word = int(host[pos:pos + 4].view("<u4")[0]) if pos + 4 <= end else -1
+            btype, count, idx = word & 0xF, (word >> 4) & 0xFFF, word >> 16
+            payload = btype * count if 1 < btype < 0xD else count
+            if word < 0 or pos + 4 + payload > end:
+                raise self._err(DataError, f"block header 0x{max(word, 0):08x} at byte {pos} "
+                                f"runs past the blocks' end at byte {end}")
+            name = layout.idx_names.get(idx)
+            if name is None:
+                if idx and idx not in self._unknown_logged:
+                    self._unknown_logged.add(idx)
+                    log.info("bus %s 0x%02x: skipping unknown result block 0x%04x (%d bytes)",
+                             self.bus_label, self.address, idx, payload)
+                self.stats.unknown_blocks += bool(idx)
+            elif name in _DTYPE and count != res:
+                raise self._err(DataError, f"block {name} at byte {pos} holds {count} "
+                                f"values, expected {res}")
+            else:
+                blocks[name] = pos + 4
+            pos += 4 + payload
+        missing = [n for n in R.MANDATORY_OUTPUTS if n not in blocks]
+        if missing:
+            raise self._err(DataError, f"frame has no {', '.join(missing)} block")
+        return blocks
 
     def _check_stream(self, stream: int, now_s: float) -> int:
         """Frames skipped since the last read; DataError if more than time allows."""

@@ -84,14 +84,14 @@ class ChipSource:
             driver = self._make_driver()
             try:
                 driver.init()
+                driver.set_resolution(resolution)
+                driver.set_ranging_frequency_hz(ranging_hz)
+                if self._integration_time_ms is not None and hasattr(
+                        driver, "set_integration_time_ms"):
+                    driver.set_integration_time_ms(self._integration_time_ms)
+                driver.start_ranging()
             except FirmwareError as exc:  # the image itself is wrong: no retry fixes that
                 raise SourceFatal(str(exc)) from exc
-            driver.set_resolution(resolution)
-            driver.set_ranging_frequency_hz(ranging_hz)
-            if self._integration_time_ms is not None and hasattr(driver,
-                                                                 "set_integration_time_ms"):
-                driver.set_integration_time_ms(self._integration_time_ms)
-            driver.start_ranging()
             self._driver = driver
             self._ranging_hz = ranging_hz
             self._completed_s = None

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Callable
 from typing import Any
 
@@ -10,7 +9,6 @@ import numpy as np
 import pytest
 
 from drivers.emulator import EmulatedBus, ManualClock
-from drivers.emulator_chip import ChipImage
 from drivers.firmware import FirmwareBundle, load_firmware, make_bundle
 from drivers.sim.scene import Scene
 from drivers.vl53l7cx import VL53L7CX
@@ -25,16 +23,15 @@ def fw1() -> FirmwareBundle:
 
 
 @pytest.fixture(scope="session")
-def synthetic_2x(fw1: FirmwareBundle) -> tuple[FirmwareBundle, dict[str, ChipImage]]:
-    """A made-up 86016-byte image the user declares as ULD 2.x, and the chip that runs it.
+def synthetic_2x(fw1: FirmwareBundle) -> FirmwareBundle:
+    """A made-up 86016-byte image the user declares as ULD 2.x.
 
-    ST's 2.x image may not be committed, so the emulated chip is told to accept this one as
-    a 2.x firmware with the L7CX 24-byte footer.
+    The emulated chip runs any complete image, as silicon does, and learns its dialect from
+    the 2.x DCI ids the host writes.
     """
     image = np.random.default_rng(7).integers(0, 256, 0x15000, dtype=np.uint8).tobytes()
-    bundle = make_bundle(image, fw1.default_config, fw1.xtalk, fw1.nvm_cmd,
-                         source="test image", generation="2.x")
-    return bundle, {hashlib.sha256(image).hexdigest()[:16]: ChipImage("2.x", 24)}
+    return make_bundle(image, fw1.default_config, fw1.xtalk, fw1.nvm_cmd,
+                       source="test image", generation="2.x")
 
 
 @pytest.fixture(scope="session")

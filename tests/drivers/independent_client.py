@@ -85,13 +85,14 @@ class Client:
         self.wr(reg, bytes([v]))
 
     def poll(self, n: int, pos: int, reg: int, mask: int, want: int) -> None:
+        # ST's order: read, wait 10 ms, and only then judge what was read
         for _ in range(200):
             b = self.rd(reg, n)
+            self.sleep(0.01)
             if n >= 4 and b[2] >= 0x7F:
                 raise ClientError(f"MCU error {b[2]:#x}")
             if b[pos] & mask == want:
                 return
-            self.sleep(0.01)
         raise ClientError(f"poll {reg:#06x} timeout")
 
     # DCI

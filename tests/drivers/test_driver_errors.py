@@ -8,6 +8,7 @@ import pytest
 from driver_support import next_frame
 
 from drivers.emulator import EmulatedBus
+from drivers.emulator_timing import BusTiming
 from drivers.errors import (
     BootTimeout,
     BusError,
@@ -60,24 +61,38 @@ def test_missing_firmware_says_how_to_get_one(scene, clock, make_driver):
         drv.init()
 
 
-def test_a_corrupted_image_is_rejected_by_the_chips_boot_check(scene, clock, fw1, make_driver):
+def test_any_complete_image_boots_like_on_silicon(scene, clock, fw1, make_driver):
+    # The chip has no list of hashes: a modified image of the right size runs (what it then
+    # computes is the firmware's business); the dialect is inferred from the host's ids.
     image = bytearray(fw1.image)
-    image[1000] ^= 0xFF            # one flipped byte: the chip's check fails
-    bad = make_bundle(bytes(image), fw1.default_config, fw1.xtalk, fw1.nvm_cmd,
+    image[1000] ^= 0xFF
+    odd = make_bundle(bytes(image), fw1.default_config, fw1.xtalk, fw1.nvm_cmd,
                       source="flipped", generation="1.x")
     bus = EmulatedBus(scene, "left", clock=clock)
-    start = clock()
-    with pytest.raises(FirmwareError, match="did not accept it"):
-        make_driver(bus, firmware=bad).init()
-    # ST's poll gives up after 200 reads 10 ms apart (2 s), plus the 101 ms reboot waits
-    assert clock() - start == pytest.approx(0.101 + 200 * 0.010, abs=0.011)
+    drv = make_driver(bus, firmware=odd)
+    drv.init()
+    chip = bus.chip("left")
+    assert chip.image is not None and chip.image.generation is None
+    assert chip.generation == "1.x"            # from the PIPE_CONTROL id init wrote
+    drv.start_ranging()
+    # unknown image: the chip frames with the L7CX 24-byte footer, and the driver takes
+    # the chip's size (the table said 20 for a user 1.x image)
+    assert drv.bytes_per_frame == 296 - 20 + 24
+    assert next_frame(drv, clock, 1).resolution == 16
 
 
 def test_boot_rom_that_never_answers_is_a_boot_timeout(scene, clock, fw1, make_driver):
     bus = EmulatedBus(scene, "left", clock=clock)
     bus.faults.arm("boot_hang", "left", count=None)
+    start = clock()
     with pytest.raises(BootTimeout, match=r"boot ROM.*over 200 polls"):
         make_driver(bus, firmware=fw1, bus_label="1").init()
+    # ST's poll: 201 reads of one byte, each followed by its 10 ms wait, after the 101 ms
+    # of reboot waits; each read costs its wire time at 1 MHz (index write + 1-byte read)
+    poll_s = 0.010 + BusTiming().transfer_s([2, 1])
+    assert poll_s == pytest.approx(0.010 + 50e-6 + (28 + 19 + 1) / 1e6)
+    # the ~30 single-byte writes before the poll add about 3 ms
+    assert clock() - start == pytest.approx(0.101 + 201 * poll_s, abs=0.004)
     bus.faults.clear("boot_hang")
     make_driver(bus, firmware=fw1).init()   # and it boots once the chip behaves
 
@@ -98,8 +113,7 @@ def test_corrupted_header_is_a_data_error(booted, clock):
     bus.faults.arm("corrupt_header", "left", count=1)
     clock.advance(1.0)
     assert drv.check_data_ready()
-    with pytest.raises(DataError, match=r"bad block header at byte 16: 0x5bb400c0, expected "
-                                        r"0x54b400c0"):
+    with pytest.raises(DataError, match=r"block header 0x.* at byte \d+ runs past"):
         drv.get_ranging_data()
     assert next_frame(drv, clock, 1).resolution == 16   # the next frame is clean
 

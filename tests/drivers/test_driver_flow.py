@@ -49,8 +49,8 @@ def test_two_sensors_on_separate_buses_report_the_scene(scene, clock, fw1, make_
         assert frame.sensor_id == sid and frame.t_s == 12.5 and frame.resolution == resolution
         assert not frame.distance_mm.flags.writeable
     # the two sensors look at the target from opposite corners: their grids differ
-    a = drivers["left"].get_ranging_data().distance_mm
-    b = drivers["right"].get_ranging_data().distance_mm
+    a = next_frame(drivers["left"], clock, hz).distance_mm
+    b = next_frame(drivers["right"], clock, hz).distance_mm
     assert not np.array_equal(a, b)
 
 
@@ -142,11 +142,15 @@ def test_switching_to_8x8_lowers_a_too_high_frequency(booted):
 
 
 def test_frames_are_paced_by_the_configured_frequency(booted, clock):
-    _bus, drv = booted
+    bus, drv = booted
     drv.set_ranging_frequency_hz(10)
     drv.start_ranging()
     assert not drv.check_data_ready()        # nothing before the first 100 ms period
-    clock.advance(0.099)
+    # the chip's frame clock starts when its start command completed, 3 ms after the
+    # command word was written and before the driver's poll and DCI read came back
+    started_s = bus.chip("left").t_start
+    assert 0.003 < clock() - started_s < 0.030
+    clock.advance(started_s + 0.099 - clock())
     assert not drv.check_data_ready()
     clock.advance(0.002)
     assert drv.check_data_ready()
@@ -232,8 +236,8 @@ def test_default_chunks_are_4096_bytes(scene, clock, fw1, make_driver):
 
 def test_generation_2x_image_uses_2x_ids_footer_and_glare_filter(scene, clock, synthetic_2x,
                                                                  make_driver):
-    bundle, images = synthetic_2x
-    bus = EmulatedBus(scene, "left", clock=clock, extra_images=images)
+    bundle = synthetic_2x
+    bus = EmulatedBus(scene, "left", clock=clock)
     drv = make_driver(bus, firmware=bundle)
     drv.init()
     chip = bus.chip("left")

@@ -25,10 +25,15 @@ def ranging(booted, clock):
 
 def test_nack_on_a_read_for_n_transactions(ranging, clock):
     bus, drv = ranging
+    # Two NACKs in a row are absorbed by the driver's bounded retry of an idempotent read
     bus.faults.arm("nack_read", "left", count=2)
-    for _ in range(2):
-        with pytest.raises(SensorNotFound, match="no acknowledge while reading"):
-            drv.check_data_ready()
+    before = drv.stats.retries
+    assert next_frame(drv, clock, 10).resolution == 16
+    assert drv.stats.retries == before + 2
+    # a third one in a row is an error (1 try + 2 retries), and the next call is fine again
+    bus.faults.arm("nack_read", "left", count=3)
+    with pytest.raises(SensorNotFound, match="no acknowledge while reading"):
+        drv.check_data_ready()
     assert next_frame(drv, clock, 10).resolution == 16
 
 
@@ -67,8 +72,8 @@ def test_stream_count_jump(ranging, clock):
 
 def test_power_loss_needs_a_full_reinit(ranging, clock, scene):
     bus, drv = ranging
-    bus.faults.arm("power_loss", "left", count=3)     # off for 3 transactions
-    for _ in range(3):
+    bus.faults.arm("power_loss", "left", count=6)     # off for 6 transactions
+    for _ in range(2):                                 # each call: 1 try + 2 retries
         with pytest.raises(SensorNotFound):
             drv.check_data_ready()
     # back, in reset state: answers but never streams until re-initialised

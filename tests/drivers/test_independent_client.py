@@ -10,13 +10,13 @@ from drivers import registers as R
 from drivers.emulator import EmulatedBus
 
 
-def _both(scene, clock, make_driver, bundle, images, gen, resolution, hz, outputs):
-    client_bus = EmulatedBus(scene, "right", clock=clock, extra_images=images)
+def _both(scene, clock, make_driver, bundle, gen, resolution, hz, outputs):
+    client_bus = EmulatedBus(scene, "right", clock=clock)
     client = Client(client_bus, gen, footer=bundle.footer_bytes, sleep=clock.advance)
     client.boot(bundle.image, bundle.default_config, bundle.xtalk, bundle.nvm_cmd)
     client.configure(resolution, hz)
     client.start()
-    drv_bus = EmulatedBus(scene, "right", clock=clock, extra_images=images)
+    drv_bus = EmulatedBus(scene, "right", clock=clock)
     drv = make_driver(drv_bus, firmware=bundle, outputs=outputs)
     drv.init()
     drv.set_resolution(resolution)
@@ -32,8 +32,8 @@ def _both(scene, clock, make_driver, bundle, images, gen, resolution, hz, output
 @pytest.mark.parametrize(("resolution", "hz"), [(16, 30), (64, 10)])
 def test_client_and_driver_agree_on_every_zone(scene, clock, make_driver, fw1, synthetic_2x,
                                                 gen, resolution, hz):
-    bundle, images = (fw1, {}) if gen == "1.x" else synthetic_2x
-    frame, result, client, drv = _both(scene, clock, make_driver, bundle, images, gen,
+    bundle = fw1 if gen == "1.x" else synthetic_2x
+    frame, result, client, drv = _both(scene, clock, make_driver, bundle, gen,
                                        resolution, hz, R.ALL_OUTPUTS)
     # both enable ST's full default set (incl. motion) and size the frame independently
     assert client.size == drv.bytes_per_frame
@@ -47,7 +47,7 @@ def test_client_and_driver_agree_on_every_zone(scene, clock, make_driver, fw1, s
 
 
 def test_client_agrees_with_the_service_output_set(scene, clock, make_driver, fw1):
-    frame, result, _, _ = _both(scene, clock, make_driver, fw1, {}, "1.x", 64, 15,
+    frame, result, _, _ = _both(scene, clock, make_driver, fw1, "1.x", 64, 15,
                              R.SERVICE_OUTPUTS)
     np.testing.assert_array_equal(result.distance_mm, frame.zones["distance_mm"])
     np.testing.assert_array_equal(result.range_sigma_mm, frame.zones["range_sigma_mm"])

@@ -3,19 +3,17 @@
 from __future__ import annotations
 
 import gzip
-import hashlib
 import os
 import subprocess
 import sys
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import pytest
 from rel_support import ObservedService, free_port, observed_service
 
 from app.cli import main
-from drivers.firmware import make_bundle
+from drivers.firmware import FirmwareBundle
 
 # --- PUT /api/config ---------------------------------------------------------------------
 
@@ -184,14 +182,14 @@ def test_firmware_import_of_a_wrong_file(tmp_path: Path,
 
 def test_an_image_the_chip_rejects_fails_the_sensor_without_retrying(
         tmp_path: Path, firmware: Any) -> None:
-    """Right sizes, wrong content: the chip refuses to boot it. No retry can fix that, so
+    """Right sizes, wrong dialect: ST's ULD 1.x image declared as 2.x. The chip runs it (a
+    chip runs any complete image) but ignores the 2.x output list, so its own frame size
+    (DCI 0x5440) cannot be the driver's blocks plus any footer. No retry can fix that, so
     both sensors go to ``failed`` at once (errors stay 0: it is not a bus fault), the
     service stays up and says why."""
-    image = np.random.default_rng(11).integers(0, 256, len(firmware.image),
-                                               dtype=np.uint8).tobytes()
-    wrong = make_bundle(image, firmware.default_config, firmware.xtalk, firmware.nvm_cmd,
-                        source="a wrong image", generation="1.x")
-    assert hashlib.sha256(image).hexdigest() != firmware.sha256
+    wrong = FirmwareBundle(firmware.image, firmware.default_config, firmware.xtalk,
+                           firmware.nvm_cmd, "2.x", 24, "a mis-declared image",
+                           "user image (2.x)")
     with observed_service(tmp_path, wrong) as obs:
         obs.wait(lambda: all(s["state"] == "failed" for s in obs.health()["sensors"].values()),
                  "both sensors failed on the wrong image")
