@@ -373,7 +373,7 @@ class EmulatedBus:
         view = memoryview(in_buffer)[in_start:in_end]
         self._check_size(max(len(data), len(view)))
         with self._lock:
-            view[:] = self._transfer([(address, False, data), (address, True, len(view))])[1]
+            view[:] = self._transfer([(address, False, data), (address, True, len(view))])[0]
 
     def scan(self) -> list[int]:
         """busio: addresses that acknowledge."""

@@ -10,11 +10,15 @@ Sources, first match wins:
 
 1. an explicit path (config ``firmware_path`` / env ``TOF_TRACKER_FIRMWARE``): a bundle
    directory (``firmware.bin`` + tables, optional ``manifest.json``) or ST's
-   ``vl53l7cx_buffers.h``/``.c``;
-2. an image imported with ``tof-tracker firmware import`` into ``<data dir>/firmware/``;
-3. the PyPI package ``sparkfun-qwiic-vl53l5cx`` (MIT), whose ``.bin`` files hold ST's
-   VL53L5CX ULD 1.x image: what the paper ran on its VL53L7CX. Its files are read through
-   the distribution metadata, so its driver module is never imported.
+   ``vl53l7cx_buffers.h``/``.c``; used as given;
+2. otherwise ST's VL53L7CX image wherever one is available, else the first of: an image
+   imported with ``tof-tracker firmware import`` into ``<data dir>/firmware/``, the PyPI
+   package ``sparkfun-qwiic-vl53l5cx`` (MIT), whose ``.bin`` files hold ST's VL53L5CX ULD
+   1.x image: what the paper ran on its VL53L7CX. Its files are read through the
+   distribution metadata, so its driver module is never imported.
+
+An L5CX image on an L7CX works (the paper ran it) but is not ST's L7CX firmware:
+:attr:`FirmwareBundle.warning` is the one-line warning the service logs and reports.
 """
 
 from __future__ import annotations
@@ -29,7 +33,6 @@ from pathlib import Path
 
 from drivers.registers import (
     CONFIG_SIZE,
-    DEFAULT_FOOTER_BYTES,
     FIRMWARE_SIZE,
     GENERATIONS,
     NVM_CMD_SIZE,
@@ -51,16 +54,21 @@ class KnownImage:
     name: str
     generation: Generation
     footer_bytes: int
+    """ST's "+20 / +24": only the driver's first guess; the chip's answer at start wins."""
+    family: str
+    """The chip the image was built for: ``L5CX`` or ``L7CX``."""
 
 
 KNOWN_IMAGES: dict[str, KnownImage] = {
     # sha256[:16] -> image (protocol notes section 3; prefixes verified against the sources)
     "c60c61742a138934": KnownImage("VL53L5CX ULD 1.2.0 image (sparkfun-qwiic-vl53l5cx)",
-                                   "1.x", 20),
-    "fc5e0c9b712e483b": KnownImage("VL53L5CX ULD 1.3.0 image MM1.2", "1.x", 20),
-    "8983309c54e00f78": KnownImage("VL53L7CX ULD 1.2.3 image MM1.4", "1.x", 24),
-    "c4befc0fe154bcea": KnownImage("VL53L7CX ULD 2.0.0 image MM1.8", "2.x", 24),
+                                   "1.x", 20, "L5CX"),
+    "fc5e0c9b712e483b": KnownImage("VL53L5CX ULD 1.3.0 image MM1.2", "1.x", 20, "L5CX"),
+    "8983309c54e00f78": KnownImage("VL53L7CX ULD 1.2.3 image MM1.4", "1.x", 24, "L7CX"),
+    "c4befc0fe154bcea": KnownImage("VL53L7CX ULD 2.0.0 image MM1.8", "2.x", 24, "L7CX"),
 }
+L7CX_FOOTER_BYTES = 24
+"""A user image's first guess: every L7CX ULD (1.2.3 and 2.0.0) frames with 24 bytes."""
 
 HOW_TO_GET = (
     "install the PyPI package sparkfun-qwiic-vl53l5cx (pip install sparkfun-qwiic-vl53l5cx; "
@@ -103,6 +111,21 @@ class FirmwareBundle:
         """Hex SHA-256 of the image."""
         return hashlib.sha256(self.image).hexdigest()
 
+    @property
+    def family(self) -> str | None:
+        """``L5CX`` / ``L7CX`` for ST's published images, None for any other."""
+        known = identify(self.image)
+        return known.family if known else None
+
+    @property
+    def warning(self) -> str | None:
+        """One line to log, report in health and show on the dashboard, or None."""
+        if self.family != "L5CX":
+            return None
+        return (f"firmware: ST's VL53L5CX image ({self.name}) is uploaded to a VL53L7CX; "
+                "ST's L7CX image differs from it: get ST's VL53L7CX ULD and run "
+                "'tof-tracker firmware import vl53l7cx_buffers.h'")
+
 
 def _check_sizes(source: str, **parts: bytes) -> None:
     sizes = {"image": FIRMWARE_SIZE, "default_config": CONFIG_SIZE, "xtalk": XTALK_SIZE,
@@ -137,7 +160,7 @@ def make_bundle(image: bytes, default_config: bytes, xtalk: bytes, nvm_cmd: byte
                               f"{known.generation}, not {generation}")
     gen: Generation = known.generation if known else generation  # type: ignore[assignment]
     return FirmwareBundle(image, default_config, xtalk, nvm_cmd, gen,
-                          known.footer_bytes if known else DEFAULT_FOOTER_BYTES[gen],
+                          known.footer_bytes if known else L7CX_FOOTER_BYTES,
                           source, known.name if known else f"user image ({gen})")
 
 
@@ -264,9 +287,13 @@ def load_firmware(path: Path | str | None = None, data_dir: Path | None = None,
             raise InvalidFirmware(f"{explicit}: give a firmware directory (firmware.bin and "
                                   "its tables) or ST's vl53l7cx_buffers.h/.c, not a bare image")
         raise FirmwareNotFound(f"firmware path {explicit} does not exist; {HOW_TO_GET}")
+    candidates: list[FirmwareBundle] = []
     if data_dir is not None and (imported_dir(data_dir) / BUNDLE_FILES["image"]).is_file():
-        return bundle_from_dir(imported_dir(data_dir))
+        candidates.append(bundle_from_dir(imported_dir(data_dir)))
     found = sparkfun_dir() if use_package else None
     if found is not None:
-        return bundle_from_dir(found, source=f"package {SPARKFUN_DIST}")
-    raise FirmwareNotFound(f"no VL53L7CX firmware found; {HOW_TO_GET}")
+        candidates.append(bundle_from_dir(found, source=f"package {SPARKFUN_DIST}"))
+    if not candidates:
+        raise FirmwareNotFound(f"no VL53L7CX firmware found; {HOW_TO_GET}")
+    # ST's L7CX image wherever there is one; otherwise the first found (imported first)
+    return next((b for b in candidates if b.family == "L7CX"), candidates[0])

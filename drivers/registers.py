@@ -120,9 +120,6 @@ GEN_IDS: dict[str, GenerationIds] = {
                          0xDB84, 0xDBC4, 0xDEC4, 0xDF44, 0xE044, 0xE084, 0xD858, True),
 }
 
-DEFAULT_FOOTER_BYTES: dict[str, int] = {"1.x": 20, "2.x": 24}
-"""Bytes after the last block: L5CX 1.x ULDs add 20, both L7CX ULDs 24."""
-
 # --- result blocks ---------------------------------------------------------------------
 METADATA_IDX = 0x54B4
 COMMONDATA_IDX = 0x54C0

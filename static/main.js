@@ -106,6 +106,10 @@ function draw() {
     return `<span class="chip ${h.state}"${title}>${id}: ${h.state}</span>`;
   });
   $("sensors").innerHTML = chips.join("");
+  // a standing driver warning (e.g. the L5CX firmware on an L7CX): one line, loud
+  const warnings = [...new Set(Object.values(msg.health).map((h) => h.warning).filter(Boolean))];
+  $("driver-warning").textContent = warnings.join(" ");
+  $("driver-warning").hidden = warnings.length === 0;
   // the server's snapshot rate over the last 2 s of its own timestamps (a page that fell
   // behind and catches up in a burst must not show a burst rate)
   while (arrivals.length && msg.server_time - arrivals[0][1] > 2) arrivals.shift();

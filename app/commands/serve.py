@@ -174,6 +174,8 @@ def run(args: argparse.Namespace) -> int:
             firmware = load_firmware(settings.firmware_path, settings.state_dir())
         except Exception as exc:  # FirmwareNotFound / InvalidFirmware carry the how-to
             raise CliError(str(exc)) from None
+        if firmware.warning:
+            log.warning("%s", firmware.warning)
     sim = None
     if mode == "sim":
         from app.service.sources import sim_rig

@@ -335,7 +335,8 @@ class Acquisition:
                                     frames_missed=r.frames_missed, errors=r.errors,
                                     reinits=r.reinits, last_frame_age_s=age,
                                     last_error=r.last_error, retry_in_s=retry,
-                                    bytes_per_frame=r.source.bytes_per_frame)
+                                    bytes_per_frame=r.source.bytes_per_frame,
+                                    **_driver_counts(r.source))
         return out
 
     def max_frame_age_s(self) -> float:
@@ -617,3 +618,10 @@ class Acquisition:
         self.metrics.snapshots.inc()
         self.hub.publish(snapshot)
 
+
+def _driver_counts(source: FrameSource) -> dict[str, Any]:
+    """What a chip source counts beyond the frame protocol (absent on replays)."""
+    return {"frames_duplicate": getattr(source, "frames_duplicate", 0),
+            "frames_corrupt": getattr(source, "frames_corrupt", 0),
+            "bus_retries": getattr(source, "bus_retries", 0),
+            "warning": getattr(source, "warning", None)}

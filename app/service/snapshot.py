@@ -30,6 +30,14 @@ class SensorHealth:
     last_error: str | None = None
     retry_in_s: float | None = None
     bytes_per_frame: int | None = None
+    frames_duplicate: int = 0
+    """Frames the chip still held from the previous read (dropped by the driver)."""
+    frames_corrupt: int = 0
+    """Frames that failed the driver's checks (dropped without a re-init)."""
+    bus_retries: int = 0
+    """Reads and firmware chunks the driver repeated after a NACK or bus timeout."""
+    warning: str | None = None
+    """A standing problem that does not stop the sensor (e.g. the L5CX image on an L7CX)."""
 
 
 @dataclass(frozen=True, eq=False)

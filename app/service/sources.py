@@ -18,7 +18,7 @@ from typing import Any, Protocol
 from app.config import Settings
 from app.service.bus_pool import BusPool
 from drivers.buses import open_bus as open_i2c_bus
-from drivers.errors import FirmwareError
+from drivers.errors import DataError, DuplicateFrame, FirmwareError
 from tracking.frames import ZoneFrame
 
 log = logging.getLogger(__name__)
@@ -27,6 +27,8 @@ POLL_INTERVAL_S = 0.002
 """How often a chip source polls data-ready once a frame is due."""
 POLL_LEAD_S = 0.003
 """Polling starts this long before the next frame is due (a period after the last one)."""
+MAX_BAD_FRAMES_IN_A_ROW = 5
+"""Corrupt frames are dropped and counted; this many in a row is a fault (re-init)."""
 
 
 class SourceFatal(Exception):
@@ -63,9 +65,12 @@ class ChipSource:
     def __init__(self, sensor_id: str, make_driver: Callable[[], Any], *,
                  integration_time_ms: int | None = None, target_order: str | None = None,
                  monotonic: Callable[[], float] = time.monotonic,
-                 sleep: Callable[[float], None] = time.sleep) -> None:
+                 sleep: Callable[[float], None] = time.sleep,
+                 warning: str | None = None) -> None:
         self.sensor_id = sensor_id
         self.bytes_per_frame: int | None = None
+        self.warning = warning
+        """A standing problem to report in health (e.g. the L5CX image on an L7CX)."""
         self._make_driver = make_driver
         self._integration_time_ms = integration_time_ms
         self._target_order = target_order
@@ -77,6 +82,13 @@ class ChipSource:
         self._completed_s: float | None = None
         """No later than when the chip completed the frame read last (None: unknown)."""
         self._lock = threading.Lock()
+        self.frames_duplicate = 0
+        """Frames the chip still held from the last read (dropped)."""
+        self.frames_corrupt = 0
+        """Frames that failed the driver's checks (dropped, no re-init)."""
+        self.bus_retries = 0
+        """Reads and firmware chunks the driver repeated after a NACK or bus timeout."""
+        self._stats_base = (0, 0, 0)
 
     def open(self, resolution: int, ranging_hz: int) -> None:
         with self._lock:
@@ -93,11 +105,40 @@ class ChipSource:
             except FirmwareError as exc:  # the image itself is wrong: no retry fixes that
                 raise SourceFatal(str(exc)) from exc
             self._driver = driver
+            self._stats_base = (0, 0, 0)
+            self._count()
             self._ranging_hz = ranging_hz
             self._completed_s = None
             self.bytes_per_frame = getattr(driver, "bytes_per_frame", None)
 
     def read(self) -> ZoneFrame:
+        """The next frame; duplicates and corrupt frames are dropped and counted."""
+        bad = 0
+        while True:
+            try:
+                return self._read_one()
+            except DuplicateFrame:
+                pass
+            except DataError:
+                bad += 1
+                if bad >= MAX_BAD_FRAMES_IN_A_ROW:
+                    raise
+                log.debug("sensor %s: dropped a corrupt frame", self.sensor_id)
+            finally:
+                self._count()
+
+    def _count(self) -> None:
+        """Carry the driver's counters (a fresh driver after each re-init) into ours."""
+        stats = getattr(self._driver, "stats", None)
+        if stats is None:
+            return
+        now = (stats.duplicates, stats.corrupt, stats.retries)
+        base, self._stats_base = self._stats_base, now
+        self.frames_duplicate += now[0] - base[0]
+        self.frames_corrupt += now[1] - base[1]
+        self.bus_retries += now[2] - base[2]
+
+    def _read_one(self) -> ZoneFrame:
         driver = self._driver
         if driver is None:
             raise RuntimeError(f"sensor {self.sensor_id}: read before open")
@@ -302,7 +343,8 @@ def chip_sources(settings: Settings, firmware: Any, *,
             return VL53L7CX(bus, cfg.address, bus_label=str(cfg.bus), firmware=firmware)
 
         sources[cfg.id] = ChipSource(cfg.id, make,
-                                     integration_time_ms=settings.integration_time_ms)
+                                     integration_time_ms=settings.integration_time_ms,
+                                     warning=getattr(firmware, "warning", None))
     return sources
 
 
@@ -375,7 +417,8 @@ def sim_rig(settings: Settings, firmware: Any, scene: Any = None,
             return VL53L7CX(bus, 0x29, bus_label=f"sim-{cfg.id}", firmware=firmware)
 
         sources[cfg.id] = ChipSource(cfg.id, make,
-                                     integration_time_ms=settings.integration_time_ms)
+                                     integration_time_ms=settings.integration_time_ms,
+                                     warning=getattr(firmware, "warning", None))
     return SimRig(scene, buses, sources, renderer)
 
 

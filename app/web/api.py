@@ -52,6 +52,11 @@ class SensorHealthOut(BaseModel):
     last_error: str | None
     retry_in_s: float | None
     bytes_per_frame: int | None
+    frames_duplicate: int = 0
+    frames_corrupt: int = 0
+    bus_retries: int = 0
+    warning: str | None = Field(None, description="standing problem, e.g. the L5CX image "
+                                "uploaded to an L7CX")
 
 
 class HealthOut(BaseModel):

@@ -63,6 +63,10 @@ def sensor_health(h: SensorHealth) -> dict[str, Any]:
         "last_error": h.last_error,
         "retry_in_s": _num(h.retry_in_s, 2),
         "bytes_per_frame": h.bytes_per_frame,
+        "frames_duplicate": h.frames_duplicate,
+        "frames_corrupt": h.frames_corrupt,
+        "bus_retries": h.bus_retries,
+        "warning": h.warning,
     }
 
 
@@ -113,7 +117,8 @@ def frames(snap: Snapshot) -> dict[str, Any]:
 def health_summary(snap: Snapshot) -> dict[str, Any]:
     return {sid: {"state": h.state, "frames": h.frames, "errors": h.errors,
                   "last_frame_age_s": _num(h.last_frame_age_s, 3),
-                  "last_error": h.last_error, "retry_in_s": _num(h.retry_in_s, 2)}
+                  "last_error": h.last_error, "retry_in_s": _num(h.retry_in_s, 2),
+                  "warning": h.warning}
             for sid, h in snap.health.items()}
 
 
