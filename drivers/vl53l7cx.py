@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import dataclasses
 import errno
+import functools
 import logging
 import time
 from collections.abc import Callable, Iterable
@@ -71,6 +72,7 @@ _SCALE = {"ambient_per_spad": 1 / 2048, "signal_per_spad": 1 / 2048, "range_sigm
           "reflectance": 0.5}
 """ULD conversions; powers of two, so multiplying is exact (same result as ST's division)."""
 _RETRY_ERRNOS = {errno.EREMOTEIO, errno.ENXIO, errno.ETIMEDOUT, errno.EIO, errno.EAGAIN}
+_NO_TARGET = np.uint8(255)
 MAX_FOOTER_BYTES = 64
 """A frame footer longer than this means the firmware sizes frames another way (wrong
 dialect): every ULD uses 20 or 24."""
@@ -160,11 +162,11 @@ class FrameLayout:
         """The same blocks with another total size (the chip's answer at start)."""
         return dataclasses.replace(self, size=size)
 
-    @property
+    @functools.cached_property
     def header_words(self) -> NDArray[np.int64]:
         return self.header_offsets // 4
 
-    @property
+    @functools.cached_property
     def header_bytes(self) -> bytes:
         """The enabled headers as host-order words: one bytes compare checks them all."""
         return self.header_values.astype("<u4").tobytes()
@@ -245,6 +247,7 @@ class VL53L7CX:
         self._seq = 0
         self._retries = retries
         self._unknown_logged: set[int] = set()
+        self._plans: dict[tuple[int, int], tuple[dict[str, int], list[Any]]] = {}
         self.stats = DriverStats()
         self.ranging = False
 
@@ -252,14 +255,18 @@ class VL53L7CX:
     def _err(self, cls: type[DriverError], message: str) -> DriverError:
         return cls(self.bus_label, self.address, message)
 
-    def _transfer(self, doing: str, retry: bool, *msgs: Any) -> None:
-        """One ``i2c_rdwr``; an idempotent one is repeated on NACK/timeout (bounded)."""
+    def _transfer(self, what: str, index: int, size: int, retry: bool, *msgs: Any) -> None:
+        """One ``i2c_rdwr``; an idempotent one is repeated on NACK/timeout (bounded).
+
+        ``what`` ("reading"/"writing"), ``index`` and ``size`` name the transfer in errors.
+        """
         attempts = 1 + (self._retries if retry else 0)
         for attempt in range(attempts):
             try:
                 self.bus.i2c_rdwr(*msgs)
                 return
             except OSError as exc:
+                doing = f"{what} {size} bytes at 0x{index:04x}"
                 if attempt + 1 >= attempts or exc.errno not in _RETRY_ERRNOS:
                     raise from_oserror(self.bus_label, self.address, exc, doing) from exc
                 self.stats.retries += 1
@@ -276,20 +283,20 @@ class VL53L7CX:
         step = self._chunk - 2
         for pos in range(0, max(len(data), 1), step):
             at = index + pos
-            self._transfer(f"writing {len(data)} bytes at 0x{index:04x}", retry,
+            self._transfer("writing", index, len(data), retry,
                            i2c_msg.write(self.address, bytes((at >> 8 & 0xFF, at & 0xFF))
                                          + data[pos:pos + step]))
 
     def _read(self, index: int, length: int) -> bytes:
         """Read ``length`` bytes from ``index`` (index write + read, repeated start)."""
+        if length <= R.MAX_I2C_MESSAGE:     # every read the driver makes
+            msg = i2c_msg.read(self.address, length)
+            self._transfer("reading", index, length, True,
+                           i2c_msg.write(self.address, bytes((index >> 8, index & 0xFF))), msg)
+            return bytes(msg)
         out = bytearray()
         for pos in range(0, length, R.MAX_I2C_MESSAGE):
-            at = index + pos
-            n = min(R.MAX_I2C_MESSAGE, length - pos)
-            msg = i2c_msg.read(self.address, n)
-            self._transfer(f"reading {length} bytes at 0x{index:04x}", True,
-                           i2c_msg.write(self.address, bytes((at >> 8, at & 0xFF))), msg)
-            out += bytes(msg)
+            out += self._read(index + pos, min(R.MAX_I2C_MESSAGE, length - pos))
         return bytes(out)
 
     def _wr(self, index: int, value: int) -> None:
@@ -778,29 +785,48 @@ class VL53L7CX:
         skipped = self._check_stream(raw[0], now_s)
         res = layout.resolution
         arrays: dict[str, Any] = {}
-        for name in self.outputs:
-            off = blocks.get(name)
-            if off is None or name == "motion_indicator":
-                continue
-            dtype = _DTYPE[name]
-            values = host[off:off + res * np.dtype(dtype).itemsize].view(dtype)
-            if name == "distance_mm":
+        for name, start, stop, dtype, kind, scale in self._plan(blocks, res):
+            values = host[start:stop].view(dtype)
+            if kind == 0:                       # distance: quarter-mm, negatives clamped
                 values = np.maximum(values, 0) * 0.25
-            elif name in _SCALE:
-                values = values * _SCALE[name]
+            elif kind == 1:
+                values = values * scale
             else:
                 values = values.copy()
             values.setflags(write=False)
             arrays[name] = values
-        nb = arrays["nb_target_detected"]
-        status = np.maximum(arrays["target_status"], (nb == 0).view(np.uint8) * np.uint8(255))
+        # ULD: status 255 where no target was detected
+        status = np.where(arrays["nb_target_detected"], arrays["target_status"], _NO_TARGET)
         status.setflags(write=False)
         arrays["target_status"] = status
         meta_off = blocks.get("metadata")
-        temp = 0 if meta_off is None else int(host[meta_off + 8:meta_off + 9].view(np.int8)[0])
+        # int8 at host byte meta+8, i.e. wire byte (meta+8) ^ 3 (the 4-byte word swap)
+        temp = 0 if meta_off is None else raw[(meta_off + 8) ^ 3]
         return RangingResult(
             resolution=res, stream_count=raw[0], frame_id=raw[11] << 8 | raw[10],
-            seq=self._seq, silicon_temp_degc=temp, frames_skipped=skipped, **arrays)
+            seq=self._seq, silicon_temp_degc=temp - 256 if temp > 127 else temp,
+            frames_skipped=skipped, **arrays)
+
+    def _plan(self, blocks: dict[str, int], res: int) -> list[tuple[str, int, int, str, int,
+                                                                      float]]:
+        """Per output: where its values are, their dtype and conversion (cached per layout)."""
+        key = (id(blocks), res)
+        plan = self._plans.get(key)
+        if plan is None or plan[0] is not blocks:
+            steps = []
+            for name in self.outputs:
+                off = blocks.get(name)
+                if off is None or name == "motion_indicator":
+                    continue
+                dtype = _DTYPE[name]
+                kind = 0 if name == "distance_mm" else 1 if name in _SCALE else 2
+                steps.append((name, off, off + res * np.dtype(dtype).itemsize, dtype, kind,
+                              _SCALE.get(name, 1.0)))
+            plan = (blocks, steps)
+            if len(self._plans) > 8:
+                self._plans.clear()
+            self._plans[key] = plan
+        return plan[1]
 
     def _walk_blocks(self, host: NDArray[np.uint8], layout: FrameLayout) -> dict[str, int]:
         """ST's header walk: from byte 16, ``[idx16 | size12 | type4]`` then the payload.

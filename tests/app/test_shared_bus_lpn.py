@@ -49,8 +49,9 @@ def test_sensor_that_lost_power_is_moved_back_to_its_address_on_reinit(shared):
     for src in sources.values():
         src.open(16, 15)
     # The left chip loses power: it comes back in reset at 0x29 (clashing with "right"),
-    # and stays silent for its first 2 transactions there.
-    bus.faults.arm("power_loss", sensor_id="left", count=2)
+    # and stays silent for its first 6 transactions there (more than the driver's two
+    # retries of an idempotent transfer absorb).
+    bus.faults.arm("power_loss", sensor_id="left", count=6)
     with pytest.raises(Exception):  # noqa: B017 - any fault; the acquisition loop retries
         sources["left"].read()
     assert bus.chip("left").address == 0x29

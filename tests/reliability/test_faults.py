@@ -39,10 +39,9 @@ class Fault:
 
 
 FAULTS = [
-    Fault("nack_read", 1, "no acknowledge"),
-    Fault("timeout", 1, "timeout"),
-    Fault("stream_jump", 1, "stream count jumped"),
-    Fault("corrupt_header", 1, "bad block header"),
+    # 3 in a row: the driver retries an idempotent read twice before it gives up
+    Fault("nack_read", 3, "no acknowledge"),
+    Fault("timeout", 3, "timeout"),
     Fault("stuck_data_ready", None, "data-ready"),
     Fault("power_loss", None, "no acknowledge"),
 ]
@@ -183,3 +182,22 @@ def test_a_sensor_that_never_comes_back(tmp_path: Path, firmware: Any) -> None:
         assert sensors["left"]["reinits"] >= 2 and sensors["right"]["reinits"] >= 2
         snaps = obs.snapshots_since(first_snap)
         assert invented_positions(snaps, obs.service.acquisition.max_frame_age_s()) == []
+
+
+@pytest.mark.parametrize(("kind", "count"), [("corrupt_header", 3), ("stream_jump", 1),
+                                             ("nack_read", 2)])
+def test_frame_faults_and_single_nacks_cost_no_reinit(tmp_path: Path, firmware: Any,
+                                                      kind: str, count: int) -> None:
+    """A corrupt frame is dropped and counted, a NACK the retry absorbs is counted: the
+    sensor stays ``ok`` and nothing is re-uploaded (issue 14: an 86 KB upload per glitch)."""
+    with observed_service(tmp_path, firmware) as obs:
+        obs.wait_healthy()
+        written_before = obs.rig.buses["right"].bytes_written
+        obs.rig.buses["right"].faults.arm(kind, "right", count=count)
+        counter = "bus_retries" if kind == "nack_read" else "frames_corrupt"
+        obs.wait(lambda: _right(obs)[counter] >= count, f"right counts the {kind}")
+        frames = _right(obs)["frames"]
+        obs.wait(lambda: _right(obs)["frames"] > frames + 5, "right keeps delivering")
+        right = _right(obs)
+        assert right["state"] == "ok" and right["errors"] == 0 and right["reinits"] == 1
+        assert obs.rig.buses["right"].bytes_written - written_before < FIRMWARE_BYTES

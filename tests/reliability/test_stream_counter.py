@@ -31,10 +31,12 @@ def test_every_frame_read_in_time_is_counted_once(firmware: Any, resolution: int
     driver.set_ranging_frequency_hz(hz)
     driver.start_ranging()
     seqs, skipped, streams = [], 0, []
-    # 600 frames, each read one period after the last: none missed, so 600 seqs in a row
-    # and the stream count wraps twice (255 values: 0..254) on the way.
-    for _ in range(600):
-        clock.advance(1.0 / hz)
+    chip = bus.chip("left")
+    # 600 frames, each read 1 ms after it lands on the chip's own clock (a read takes wire
+    # time, so "a period after the last read" would drift): none missed, so 600 seqs in a
+    # row and the stream count wraps twice (255 values: 0..254) on the way.
+    for k in range(600):
+        clock.advance(chip.t_start + (k + 1) * chip.period_s + 0.001 - clock())
         driver.wait_for_frame()
         frame = driver.get_ranging_data()
         seqs.append(frame.seq)
