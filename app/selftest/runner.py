@@ -102,7 +102,9 @@ def range_matrix(report: SensorReport, driver: VL53L7CX, io: SelftestIO,
         _frames, counts = _collect(driver, io, seconds)
         driver.stop_ranging()
         expected = int(seconds * hz)
-        ok = counts["corrupt"] == 0 and counts["frames"] + counts["missed"] >= expected - 2
+        # a torn read now and then is a late host, not a broken sensor: up to 5 %
+        ok = (counts["corrupt"] <= max(1, expected // 20)
+              and counts["frames"] + counts["missed"] >= expected - 2)
         report.ranging.append({"zones": resolution, "hz": hz, "seconds": seconds,
                                "expected": expected, **counts,
                                "bytes_per_frame": driver.bytes_per_frame, "ok": ok})

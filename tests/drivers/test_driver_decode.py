@@ -2,9 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 import pytest
+from driver_support import expected_distance_mm, next_frame
 
+from drivers.emulator import EmulatedBus
 from drivers.errors import DataError
 from drivers.vl53l7cx import VL53L7CX, frame_layout
 
@@ -119,3 +123,40 @@ def test_decode_8x8_element_order_matches_the_word_swap():
         f[nb + 4 * m + 3 - j] = 1
     result = drv.decode(bytes(f), layout)
     np.testing.assert_array_equal(result.distance_mm, np.arange(64, dtype=float))
+
+
+def test_headers_are_walked_and_an_unknown_block_is_skipped(decoder):
+    # A firmware that adds an 8-byte block (idx 0x9999) after COMMON: every later block
+    # moves by 12 bytes, so the fixed offsets no longer match and the driver walks the
+    # headers by their own type and size fields, as ST's get_ranging_data does.
+    drv, layout = decoder
+    f = bytearray(_minimal_4x4_frame())
+    extra = bytes((0x99, 0x99, 0x00, 0x80)) + bytes(8)       # type 0, size 8
+    f[40:40] = extra
+    moved = layout.with_size(len(f))
+    moved = dataclasses.replace(moved, blocks_end=layout.blocks_end + len(extra))
+    result = drv.decode(bytes(f), moved)
+    assert result.distance_mm[:2].tolist() == [1000.25, 250.0]
+    assert result.target_status[:5].tolist() == [5, 9, 6, 255, 0]
+    assert drv.stats.unknown_blocks == 1
+
+
+def test_a_header_walk_past_the_end_is_a_data_error(decoder):
+    drv, layout = decoder
+    f = bytearray(_minimal_4x4_frame())
+    f[60:64] = bytes((0xD3, 0x3C, 0x08, 0x02))       # DISTANCE claims 128 zones
+    with pytest.raises(DataError, match="at byte 60 runs past the blocks' end"):
+        drv.decode(bytes(f), layout)
+
+
+def test_the_chips_frame_size_wins_over_the_table(scene, clock, fw1, synthetic_2x,
+                                                  make_driver):
+    # An unknown 2.x image is first guessed at the L7CX footer (24); this chip frames with
+    # 28: the driver reads the chip's size at start and decodes with it.
+    bus = EmulatedBus(scene, "left", clock=clock, footer_bytes=28)
+    drv = make_driver(bus, firmware=synthetic_2x)
+    drv.init()
+    drv.start_ranging()
+    assert drv.bytes_per_frame == 276 + 28
+    result = next_frame(drv, clock, 1)
+    np.testing.assert_array_equal(result.distance_mm, expected_distance_mm(scene, "left", 16))
