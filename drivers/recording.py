@@ -160,6 +160,10 @@ class RecordingWriter:
         else:
             self.frame(item)
 
+    def flush(self) -> None:
+        """Hand what was written to the OS (a reader of the growing file sees whole lines)."""
+        self._file.flush()
+
     def close(self) -> None:
         self._file.close()
 
@@ -376,6 +380,23 @@ class Recording:
             raise RecordingError(exc.line, exc.message, exc.field, str(self.path)) from None
         except ValueError as exc:  # ZoneFrame's own checks
             raise RecordingError(line, str(exc), path=str(self.path)) from None
+
+    @property
+    def bytes_read(self) -> int:
+        """How far reading has got into the file on disk (compressed bytes): for progress."""
+        raw = getattr(self._file, "fileobj", None) or self._file
+        try:
+            return int(raw.tell())
+        except (OSError, ValueError):  # closed
+            return 0
+
+    @property
+    def size_bytes(self) -> int:
+        """The file's size on disk, the end that :attr:`bytes_read` reaches."""
+        try:
+            return self.path.stat().st_size
+        except OSError:
+            return 0
 
     def frames(self) -> Iterator[ZoneFrame]:
         """Only the frames."""

@@ -11,7 +11,6 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Iterator
 from pathlib import Path
 
 import httpx
@@ -26,16 +25,6 @@ from app.web.main import create_app
 from drivers.recording import RecordingHeader, RecordingWriter
 from drivers.sim.scene import Scene
 from tracking.geometry import Rig
-
-
-@pytest.fixture(autouse=True)
-def _restore_logging() -> Iterator[None]:
-    """``main()`` installs a handler on the captured stderr; drop it after each test."""
-    root = logging.getLogger()
-    handlers, level = list(root.handlers), root.level
-    yield
-    root.handlers[:] = handlers
-    root.setLevel(level)
 
 
 def _args(**values: object) -> argparse.Namespace:
@@ -99,8 +88,8 @@ def _write_recording(path: Path, hz: int = 15) -> None:
     """1 s of the empty frame, then 1 s with a still target at (400, 450)."""
     # A rig unlike the default one (baseline 800 mm, 8x8) shows the header wins.
     rig = Rig.paper(baseline_mm=800.0, resolution=64)
-    empty = Scene.paper_rig(target_xy_mm=None, baseline_mm=800.0)
-    target = Scene.paper_rig(target_xy_mm=(400.0, 450.0), baseline_mm=800.0)
+    empty = Scene.paper_rig(target_xy_mm=None, baseline_mm=800.0, physics="ideal")
+    target = Scene.paper_rig(target_xy_mm=(400.0, 450.0), baseline_mm=800.0, physics="ideal")
     header = RecordingHeader(resolution=64, ranging_hz=hz, sensors=rig.sensors,
                              target_radius_mm=50.0)
     with RecordingWriter(path, header) as writer:

@@ -83,7 +83,7 @@ def test_simulate_refuses_a_wrong_suffix_as_a_process(tmp_path):
 def test_record_sim_goes_through_the_emulated_chips_and_writes_truth(tmp_path, capsys):
     out = tmp_path / "rec.jsonl"
     # Real time: 0.6 s at 30 Hz is ~18 frames per sensor (the first may be lost to start-up).
-    code = main(["record", str(out), "--seconds", "0.6", "--sim", "static",
+    code = main(["record", str(out), "--seconds", "0.6", "--sim", "static", "--physics", "ideal",
                  "--ranging-hz", "30", "--config", str(_empty_config(tmp_path))])
     assert code == 0, capsys.readouterr().err
     rec = open_recording(out)
@@ -121,7 +121,7 @@ def test_record_names_a_missing_firmware_and_writes_nothing(tmp_path, capsys):
 def test_record_refuses_sim_options_without_sim(tmp_path, capsys):
     assert main(["record", str(tmp_path / "r.jsonl"), "--seconds", "1", "--lighting",
                  "room"]) == 2
-    assert "--lighting, --seed and --imperfect only apply with --sim" in capsys.readouterr().err
+    assert "--lighting, --seed and --imperfect (or --rig" in capsys.readouterr().err
 
 
 def test_simulate_imperfect_keeps_the_nominal_rig_and_records_the_truth(tmp_path):
