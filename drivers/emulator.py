@@ -16,7 +16,11 @@ With a :class:`ManualClock` (tests) the bus moves that clock on by each transfer
 a whole boot takes its real virtual second in microseconds of CPU; with the default
 ``time.monotonic`` the call blocks for that long, as ``i2c_rdwr`` does on a Pi.
 ``scene_clock`` gives the scene time passed to ``scene.measure`` (default: seconds since
-the bus was made, on ``clock``).
+the bus was made, on ``clock``). Rendering a frame (the scene and its encoding) is the
+emulator's cost, not the chip's: a data-ready poll never renders, and in real time the
+render time a transfer spends beyond its wire time is kept off the chips' clock
+(:attr:`EmulatedBus.render_credit_s`), so a slow renderer never tears or loses a frame that
+silicon, computing on its own MCU, would have delivered.
 
 Besides the smbus2 methods the bus offers CircuitPython's ``busio.I2C`` ones
 (``try_lock``, ``unlock``, ``writeto``, ``readfrom_into``, ``writeto_then_readfrom``,
@@ -188,9 +192,15 @@ class EmulatedBus:
                  device_id: int = 0xF0, revision_id: int = 0x02,
                  nack_errno: int = errno.EREMOTEIO, bus_label: str = "emulated") -> None:
         self.scene = scene
-        self.clock = clock
         self.timing = bus_timing or BusTiming()
-        self._spend = _spender(clock)
+        self.render_credit_s = 0.0
+        """Real time the emulator spent rendering frames beyond the wire time of the
+        transfers that asked for them, kept off the chips' clock (see :meth:`_transfer`)."""
+        self._virtual = callable(getattr(clock, "advance", None))
+        self.clock: Callable[[], float] = (
+            clock if self._virtual else lambda: clock() - self.render_credit_s)
+        """The chips' time: ``clock`` less the render credit (a virtual clock as it is)."""
+        self._spend = _spender(self.clock)
         t0 = clock()
         self.scene_clock = scene_clock or (lambda: clock() - t0)
         self.nack_errno = nack_errno
@@ -255,6 +265,7 @@ class EmulatedBus:
         if self.closed:
             raise OSError(errno.EBADF, "bus is closed")
         start_s = self.clock()
+        rendered_s = self._rendered_s()
         lengths = [p[2] if isinstance(p[2], int) else len(p[2]) for p in parts]
         total_s = self.timing.transfer_s(lengths)
         self.transactions += 1
@@ -282,7 +293,28 @@ class EmulatedBus:
                 at_s += self.timing.message_s(n)
             return out
         finally:
+            if not self._virtual:
+                self._credit_render(start_s, total_s, self._rendered_s() - rendered_s)
             self._spend(start_s, total_s)
+
+    def _rendered_s(self) -> float:
+        return sum(chip.render_s for chip in self.chips.values())
+
+    def _credit_render(self, start_s: float, wire_s: float, render_s: float) -> None:
+        """Keep the emulator's rendering off the chips' clock.
+
+        A real chip computes its frames on its own MCU while it ranges; the emulator renders
+        a frame (scene and encoding) inside the transfer that first reads it. When that
+        makes the transfer outlast its wire time, the excess (at most the render time, so a
+        stall of the host elsewhere still counts) is credited: the chips' clock stands
+        still for it, and the host never sees the emulator's slowness as a torn or an
+        overwritten frame. A virtual clock needs none of this: rendering costs it nothing.
+        """
+        if render_s <= 0:
+            return
+        over_s = self.clock() - start_s - wire_s
+        if over_s > 0:
+            self.render_credit_s += min(render_s, over_s)
 
     def _check_faults(self, parts: list[tuple[int, bool]]) -> None:
         """Armed faults count transfers: each chip addressed is checked once."""

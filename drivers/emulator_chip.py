@@ -34,6 +34,7 @@ from __future__ import annotations
 import hashlib
 import heapq
 import itertools
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -142,6 +143,9 @@ class EmulatedChip:
     def __post_init__(self) -> None:
         self._nvm = _factory_nvm(self.nvm_seed)
         self._order = itertools.count()
+        self.render_s = 0.0
+        """Wall time spent rendering frames (scene and encoding) since the chip was made:
+        the emulator's own cost, which the bus keeps off the chip's clock."""
         self.power_on()
 
     # --- power ---------------------------------------------------------------------------
@@ -175,6 +179,7 @@ class EmulatedChip:
         self.period_s = 1.0
         self.layout: _Layout | None = None
         self.frames: dict[int, bytes] = {}
+        self.identities: dict[int, tuple[int, bool]] = {}
         self.last_k = -1
         self.stream_offset = 0
         self.stuck_at: int | None = None
@@ -471,6 +476,7 @@ class EmulatedChip:
         self.t_start = self.now_s
         self.ranging = True
         self.frames.clear()
+        self.identities.clear()
         self.last_k = -1
         self.stuck_at = None
 
@@ -496,16 +502,21 @@ class EmulatedChip:
         return k
 
     def _stream_read(self, start: int, length: int, now_s: float, byte_s: float) -> bytes:
-        """Result stream at page-2 0x0000: status word, then the frame (ULD data ready)."""
+        """Result stream at page-2 0x0000: status word, then the frame (ULD data ready).
+
+        A read of the status word alone (every data-ready poll) never renders the frame:
+        on silicon that word is a register, and the emulator's rendering is its own cost.
+        """
         k = self._frame_index(now_s)
         if k < 0 or self.layout is None:
             head = bytes((0xFF, 0x00, 0x00, 0x00))
             return (head[start:] + bytes(length))[:length]
+        status_only = start + length <= 4
         last_k = k if self.stuck_at is not None or not self.ranging else self._k_at(
             now_s + (length - 1) * byte_s)
         if last_k == k:
             self.last_k = k
-            frame = self._frame(k)
+            frame = self._status_word(k) if status_only else self._frame(k)
             chunk = frame[start:start + length]
             return chunk + bytes(length - len(chunk))
         # A frame landed during the read: from that byte on the host gets the new one.
@@ -513,7 +524,8 @@ class EmulatedChip:
         ks = ((times - self.t_start) / self.period_s).astype(np.int64) - 1
         out = np.zeros(length, dtype=np.uint8)
         for kk in np.unique(ks):
-            landed = np.frombuffer(self._frame(int(kk)), dtype=np.uint8)
+            source = self._status_word(int(kk)) if status_only else self._frame(int(kk))
+            landed = np.frombuffer(source, dtype=np.uint8)
             sel = np.flatnonzero(ks == kk)
             src = sel + start
             ok = src < len(landed)
@@ -521,10 +533,15 @@ class EmulatedChip:
         self.last_k = int(ks[-1])
         return out.tobytes()
 
-    def _frame(self, k: int) -> bytes:
-        cached = self.frames.get(k)
-        if cached is not None:
-            return cached
+    def _identity(self, k: int) -> tuple[int, bool]:
+        """Frame ``k``'s stream count and whether a fault damages it, fixed when first seen.
+
+        Frame faults count frames the host saw (by a poll or a read), as they did when the
+        emulator rendered every frame it was asked about.
+        """
+        known = self.identities.get(k)
+        if known is not None:
+            return known
         faults = self.faults
         if faults.stream_jump:
             self.stream_offset += faults.stream_jump
@@ -532,13 +549,30 @@ class EmulatedChip:
         corrupt = faults.corrupt_header is None or faults.corrupt_header > 0
         if faults.corrupt_header:
             faults.corrupt_header -= 1
-        frame = self._build_frame(k, corrupt)
+        known = ((k + self.stream_offset) % 255, corrupt)
+        self.identities[k] = known
+        while len(self.identities) > _CACHED_FRAMES:
+            del self.identities[min(self.identities)]
+        return known
+
+    def _status_word(self, k: int) -> bytes:
+        """The 4 bytes ULD check_data_ready reads: stream count and the 'complete' pattern."""
+        return bytes((self._identity(k)[0], 0x05, 0x05, 0x10))
+
+    def _frame(self, k: int) -> bytes:
+        cached = self.frames.get(k)
+        if cached is not None:
+            return cached
+        stream, corrupt = self._identity(k)
+        started = time.perf_counter()
+        frame = self._build_frame(k, stream, corrupt)
+        self.render_s += time.perf_counter() - started
         self.frames[k] = frame
         while len(self.frames) > _CACHED_FRAMES:
             del self.frames[min(self.frames)]
         return frame
 
-    def _build_frame(self, k: int, corrupt: bool) -> bytes:
+    def _build_frame(self, k: int, stream: int, corrupt: bool) -> bytes:
         """One frame in wire order from the scene (value encodings per ST's ULD).
 
         Distances are the scene's, which follow the axial convention of contracts.md
@@ -567,7 +601,6 @@ class EmulatedChip:
             R.SPAD_IDX: (np.full(res, 8192.0), "<u4"),
         }
         frame_id = (k + 1) & 0xFFFF
-        stream = (k + self.stream_offset) % 255
         out = bytearray((stream, 0x05, 0x05, 0x10))
         out += bytes(6) + bytes((frame_id & 0xFF, frame_id >> 8))
         out += (0x0000000D).to_bytes(4, "big")

@@ -6,6 +6,10 @@ Each test states the behaviour of silicon it stands for; the numbers come from
 
 from __future__ import annotations
 
+import contextlib
+import itertools
+import time
+
 import numpy as np
 import pytest
 from driver_support import next_frame
@@ -185,3 +189,51 @@ def test_the_bus_clock_is_validated():
     # 4096-byte message at 1 MHz: 50 us + (1 + 9 * 4097 + 1) bit times
     assert BusTiming().transfer_s([4096]) == pytest.approx(50e-6 + 36_875e-6)
     assert np.isclose(BusTiming(clock_hz=100_000).byte_s, 90e-6)
+
+
+def test_data_ready_polls_never_render_a_frame(booted, clock):
+    # The status word is a register on silicon; rendering is the emulator's own cost, paid
+    # only when the host reads the frame itself.
+    bus, drv = booted
+    drv.set_ranging_frequency_hz(10)
+    drv.start_ranging()
+    chip = bus.chip("left")
+    polls = 0
+    while not drv.check_data_ready():
+        clock.advance(0.002)
+        polls += 1
+    assert polls > 10 and chip.frames_built == 0
+    drv.get_ranging_data()
+    assert chip.frames_built == 1
+
+
+class _SlowScene:
+    """A scene that takes ``render_s`` of real time per frame (a slow machine's renderer)."""
+
+    def __init__(self, scene, render_s):
+        self.scene, self.render_s = scene, render_s
+
+    def measure(self, *args, **kwargs):
+        time.sleep(self.render_s)
+        return self.scene.measure(*args, **kwargs)
+
+
+def test_the_emulators_rendering_never_costs_the_chip_a_frame(scene, fw1):
+    # Real time, and a renderer that needs 1.5 frame periods per frame (50 ms at 30 Hz):
+    # on silicon the chip's MCU does that work while it ranges, so the host must still get
+    # every frame. Charged to the chip's clock, each read would come back after the next
+    # frame had landed and every third frame or so would be lost.
+    bus = EmulatedBus(_SlowScene(scene, 0.050), "left", bus_timing=BusTiming(3_400_000))
+    drv = VL53L7CX(bus, firmware=fw1, poll_interval_s=0.004)   # chip latencies are <= 3 ms
+    drv.init()
+    drv.set_ranging_frequency_hz(30)
+    drv.start_ranging()
+    streams = []
+    while len(streams) + drv.stats.corrupt < 12:
+        drv.wait_for_frame()
+        with contextlib.suppress(DataError):   # a torn frame (counted in stats.corrupt)
+            streams.append(drv.get_ranging_data().stream_count)
+    lost = sum((b - a) % 255 - 1 for a, b in itertools.pairwise(streams))
+    assert drv.stats.corrupt == 0
+    assert lost <= 1      # one frame a stall of the machine itself may cost; unfixed: >= 4
+    assert bus.render_credit_s >= 12 * 0.050
