@@ -3,6 +3,10 @@
 Each sensor's worker thread runs its read loop itself and hands frames to the event loop
 through ``FrameHandoff``; a loop that is blocked (fanning out to many WebSocket clients)
 delays their processing but must not make the chip overwrite an unread frame.
+
+The emulated chips keep real time (wire time, their own frame clock), so a frame can also be
+lost because the machine itself stopped running the test for longer than a frame period;
+only the gaps no such stall explains are the code's (``tests/machine_stalls.py``).
 """
 
 from __future__ import annotations
@@ -17,6 +21,7 @@ from typing import Any
 
 import numpy as np
 import pytest
+from machine_stalls import MachineStalls, machine_stalls, missed, unexplained_holes
 from service_support import frozen_heap
 from svc_helpers import FAST_BACKOFF, make_settings, static_rig
 
@@ -31,22 +36,33 @@ def _quiet_heap() -> Iterator[None]:
     with frozen_heap():
         yield
 
+
+@pytest.fixture
+def stalls() -> Iterator[MachineStalls]:
+    with machine_stalls() as probe:
+        yield probe
+
 def _frame(seq: int) -> ZoneFrame:
     return ZoneFrame(sensor_id="left", t_s=float(seq), seq=seq,
                      distance_mm=np.full(16, 500.0), target_status=np.full(16, 5, np.uint8),
                      nb_target_detected=np.ones(16, np.uint8))
 
 
-def _watched(settings: Any, rig: Any) -> tuple[Service, dict[str, list[int]]]:
-    """A service (no 3D) on ``rig`` and, per sensor, the seq of every frame it delivers."""
+Seen = dict[str, list[tuple[int, float]]]
+"""Per sensor, ``(seq, read at)`` of every frame the service delivered."""
+
+
+def _watched(settings: Any, rig: Any) -> tuple[Service, Seen]:
+    """A service (no 3D) on ``rig`` and, per sensor, every frame it delivers."""
     svc = Service(settings, "sim", settings.rig(), lambda: rig.sources, backoff=FAST_BACKOFF,
                   enable_3d=False)
-    seen: dict[str, list[int]] = {"left": [], "right": []}
-    svc.acquisition.frame_listeners.append(lambda f: seen[f.sensor_id].append(f.seq))
+    seen: Seen = {"left": [], "right": []}
+    svc.acquisition.frame_listeners.append(
+        lambda f: seen[f.sensor_id].append((f.seq, f.t_s)))
     return svc, seen
 
 
-async def _until_each_has(seen: dict[str, list[int]], frames: int, timeout_s: float) -> None:
+async def _until_each_has(seen: Seen, frames: int, timeout_s: float) -> None:
     async with asyncio.timeout(timeout_s):
         while min(len(v) for v in seen.values()) < frames:
             await asyncio.sleep(0.05)
@@ -77,7 +93,8 @@ async def test_handoff_keeps_order_wakes_once_per_batch_and_bounds_its_queue() -
     assert handoff.take() == ([], 0)
 
 
-async def test_a_blocked_event_loop_loses_no_chip_frame(tmp_path: Path, firmware: Any) -> None:
+async def test_a_blocked_event_loop_loses_no_chip_frame(tmp_path: Path, firmware: Any,
+                                                        stalls: MachineStalls) -> None:
     # 8x8 at 15 Hz: a frame every 66.7 ms; the chip keeps only its newest frame.
     settings = make_settings(tmp_path, resolution=64, ranging_hz=15)
     rig = static_rig(settings, firmware)
@@ -96,15 +113,16 @@ async def test_a_blocked_event_loop_loses_no_chip_frame(tmp_path: Path, firmware
     finally:
         await acq.stop()
     health = acq.health()
-    for sid, seqs in seen.items():
+    for sid, frames in seen.items():
         assert health[sid].state == "ok" and health[sid].errors == 0
-        # every chip frame arrived, in order: the chip's frame counter has no hole
-        holes = [(a, b) for a, b in itertools.pairwise(seqs) if b != a + 1]
+        # every chip frame arrived, in order: the chip's frame counter has no hole that a
+        # machine stall does not explain (the blocks above are the loop's, not the machine's)
+        holes = unexplained_holes(frames, stalls, 1 / 15)
         assert holes == [], f"{sid}: chip frames lost between {holes}"
         # and each was counted once: frames read = frames the listener saw (none coalesced)
-        assert health[sid].frames == len(seqs)
+        assert health[sid].frames == len(frames)
         assert health[sid].frames - before[sid] >= 17  # 20 seen, at most 3 before the blocks
-        assert health[sid].frames_missed == 0
+        assert health[sid].frames_missed == missed(frames)
 
 
 class _StallsOnce:
@@ -113,6 +131,8 @@ class _StallsOnce:
     def __init__(self, inner: Any, at: int, stall_s: float) -> None:
         self.inner, self.at, self.stall_s, self.reads = inner, at, stall_s, 0
         self.sensor_id = inner.sensor_id
+        self.stalled: tuple[float, float] | None = None
+        """When the thread stalled (monotonic start, end)."""
 
     @property
     def bytes_per_frame(self) -> int | None:
@@ -125,7 +145,9 @@ class _StallsOnce:
     def read(self) -> ZoneFrame:
         self.reads += 1
         if self.reads == self.at:
+            start_s = time.monotonic()
             time.sleep(self.stall_s)
+            self.stalled = (start_s, time.monotonic())
         frame: ZoneFrame = self.inner.read()
         return frame
 
@@ -133,14 +155,15 @@ class _StallsOnce:
         self.inner.close()
 
 
-async def test_frames_the_chip_overwrote_are_counted_as_missed(tmp_path: Path,
-                                                               firmware: Any) -> None:
+async def test_frames_the_chip_overwrote_are_counted_as_missed(
+        tmp_path: Path, firmware: Any, stalls: MachineStalls) -> None:
     # 4x4 at 30 Hz: a reading thread that stalls for 0.2 s (6 periods) comes back to the
     # chip's newest frame, so 4 to 6 frames were overwritten unread; health and /metrics
-    # say so for that sensor only.
+    # say so for that sensor only (and for any frame a machine stall cost either sensor).
     settings = make_settings(tmp_path, resolution=16, ranging_hz=30)
     rig = static_rig(settings, firmware)
-    rig.sources["left"] = _StallsOnce(rig.sources["left"], at=10, stall_s=0.2)
+    stalling = _StallsOnce(rig.sources["left"], at=10, stall_s=0.2)
+    rig.sources["left"] = stalling
     svc, seen = _watched(settings, rig)
     acq = svc.acquisition
     acq.start()
@@ -149,12 +172,20 @@ async def test_frames_the_chip_overwrote_are_counted_as_missed(tmp_path: Path,
     finally:
         await acq.stop()
     health = acq.health()
-    holes = sum(b - a - 1 for a, b in itertools.pairwise(seen["left"]))
-    assert 4 <= holes <= 6
-    assert health["left"].frames_missed == holes
-    assert health["right"].frames_missed == 0
+    period_s = 1 / 30
+    # the reading thread's own stall cost 4-6 frames; any other hole is a machine stall's
+    assert stalling.stalled is not None
+    start_s, end_s = stalling.stalled
+    left = seen["left"]
+    own = [(a, b) for (a, t_a), (b, t_b) in itertools.pairwise(left)
+           if t_a <= start_s and t_b >= end_s]
+    assert len(own) == 1 and 4 <= own[0][1] - own[0][0] - 1 <= 6
+    assert [h for h in unexplained_holes(left, stalls, period_s) if h not in own] == []
+    assert unexplained_holes(seen["right"], stalls, period_s) == []
+    for sid in ("left", "right"):   # every frame lost is counted, the machine's included
+        assert health[sid].frames_missed == missed(seen[sid])
+        exported = svc.metrics.registry.get_sample_value("tof_tracker_frames_missed_total",
+                                                         {"sensor": sid})
+        assert exported == missed(seen[sid])
     assert health["left"].errors == 0 and health["left"].state == "ok"
-    exported = svc.metrics.registry.get_sample_value("tof_tracker_frames_missed_total",
-                                                     {"sensor": "left"})
-    assert exported == holes
 

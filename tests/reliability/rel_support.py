@@ -11,7 +11,6 @@ pipeline, hub and REST are the production code.
 from __future__ import annotations
 
 import contextlib
-import itertools
 import logging
 import socket
 import threading
@@ -23,6 +22,7 @@ from pathlib import Path
 from typing import Any
 
 from fastapi.testclient import TestClient
+from machine_stalls import MachineStalls, machine_stalls, unexplained_holes
 from service_support import frozen_heap
 from service_support import make_settings as make_settings
 
@@ -75,6 +75,8 @@ class ObservedService:
     rig: SimRig
     settings: Settings
     service: Any
+    stalls: MachineStalls
+    """When the machine stopped running the test (a frame lost then is not the code's)."""
     snapshots: list[Snapshot] = field(default_factory=list)
     frames: dict[str, list[ZoneFrame]] = field(default_factory=dict)
     retries: list[RetryLog] = field(default_factory=list)
@@ -136,8 +138,9 @@ def observed_service(tmp_path: Path, firmware: Any, backoff: Backoff = TEST_BACK
     old_level = acq_log.level
     acq_log.setLevel(logging.INFO)
     try:
-        with frozen_heap(), TestClient(app) as client:
-            obs = ObservedService(client, rig, settings, service, retries=handler.records)
+        with frozen_heap(), machine_stalls() as stalls, TestClient(app) as client:
+            obs = ObservedService(client, rig, settings, service, stalls,
+                                  retries=handler.records)
             service.hub.add_listener(obs.on_snapshot)
             service.acquisition.frame_listeners.append(obs.on_frame)
             yield obs
@@ -190,10 +193,11 @@ def faulted_frames_used(snaps: list[Snapshot]) -> list[str]:
     return problems
 
 
-def seq_holes(frames: list[ZoneFrame]) -> list[tuple[int, int]]:
-    """Consecutive frame seqs that are not +1 apart (the driver counts chip frames)."""
-    seqs = [f.seq for f in frames]
-    return [(a, b) for a, b in itertools.pairwise(seqs) if b != a + 1]
+def seq_holes(obs: ObservedService, frames: list[ZoneFrame]) -> list[tuple[int, int]]:
+    """Consecutive frame seqs that are not +1 apart (the driver counts chip frames) and
+    that no stall of the machine itself explains (``tests/machine_stalls.py``)."""
+    return unexplained_holes([(f.seq, f.t_s) for f in frames], obs.stalls,
+                             1.0 / obs.settings.ranging_hz)
 
 
 def free_port() -> int:

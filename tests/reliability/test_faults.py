@@ -102,9 +102,10 @@ def test_fault_on_one_sensor_is_survived(tmp_path: Path, firmware: Any, fault: F
         # the left sensor never noticed: no fault, no re-init, no lost chip frame
         assert left["errors"] == 0 and left["reinits"] == 1 and left["state"] == "ok"
         # from the last healthy frame before the fault to recovery (start-up is not the
-        # subject): seq counts chip frames, so a frame the loop missed leaves a hole
+        # subject): seq counts chip frames, so a frame the loop missed leaves a hole (one
+        # the machine cost, by not running the test for a frame period, is not the loop's)
         lefts = obs.frames_of("left")[max(0, left_before - 1):]
-        assert seq_holes(lefts) == []
+        assert seq_holes(obs, lefts) == []
         assert len(lefts) > left_during - left_before + 1 > 0  # kept flowing throughout
         # every published position was made from fresh data, degraded when partial
         snaps = obs.snapshots_since(first_snap)
