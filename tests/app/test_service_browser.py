@@ -74,6 +74,9 @@ def test_dashboard_shows_the_live_simulated_rig(served: str, artifacts_dir: Path
             page.goto(served + "/")
             page.wait_for_function("document.getElementById('conn').textContent === 'live'",
                                    timeout=15000)
+            # the badge comes with the hello message, which follows the socket's open
+            page.wait_for_function(
+                "document.getElementById('badge').textContent !== ''", timeout=15000)
             assert page.locator("#badge").inner_text() == "SIMULATED"
             # heatmaps fill: each draws its valid zones (the frame's boards are always seen)
             page.wait_for_function(
