@@ -14,7 +14,8 @@ Time (:mod:`drivers.emulator_timing`): every transfer costs its wire time at the
 bus clock (``bus_timing``), and the chips take time for what they do (``chip_timing``).
 With a :class:`ManualClock` (tests) the bus moves that clock on by each transfer's time, so
 a whole boot takes its real virtual second in microseconds of CPU; with the default
-``time.monotonic`` the call blocks for that long, as ``i2c_rdwr`` does on a Pi.
+``time.monotonic`` the call blocks for that long, as ``i2c_rdwr`` does on a Pi (a wait under
+:data:`MIN_WAIT_S` is skipped: the wire stays busy, so the next transfer starts later).
 ``scene_clock`` gives the scene time passed to ``scene.measure`` (default: seconds since
 the bus was made, on ``clock``). Rendering a frame (the scene and its encoding) is the
 emulator's cost, not the chip's: a data-ready poll never renders, and in real time the
@@ -64,6 +65,13 @@ class ManualClock:
     sleep = advance
 
 
+MIN_WAIT_S = 0.001
+"""In real time, a transfer that would leave the caller less than this to wait returns at
+once; the wire stays busy until its end, so the next transfer starts no earlier. A data-
+ready poll (about 0.13 ms at 1 MHz) then costs no thread wake-up, which on a busy machine
+can come late by more than the poll itself; the time on the wire is the same."""
+
+
 def _spender(clock: Callable[[], float]) -> Callable[[float, float], None]:
     """How the bus spends a transfer's time: move a virtual clock, or block in real time."""
     advance = getattr(clock, "advance", None)
@@ -72,7 +80,7 @@ def _spender(clock: Callable[[], float]) -> Callable[[float, float], None]:
 
     def block(start_s: float, seconds: float) -> None:
         left = start_s + seconds - clock()
-        if left > 0:
+        if left >= MIN_WAIT_S:
             time.sleep(left)
     return block
 
@@ -201,6 +209,8 @@ class EmulatedBus:
             clock if self._virtual else lambda: clock() - self.render_credit_s)
         """The chips' time: ``clock`` less the render credit (a virtual clock as it is)."""
         self._spend = _spender(self.clock)
+        self._wire_free_s = self.clock()
+        """When the last transfer's bytes leave the wire (on the chips' clock)."""
         t0 = clock()
         self.scene_clock = scene_clock or (lambda: clock() - t0)
         self.nack_errno = nack_errno
@@ -259,12 +269,14 @@ class EmulatedBus:
     def _transfer(self, parts: list[tuple[int, bool, bytes | int]]) -> list[bytes]:
         """Messages ``(address, is_read, data or length)`` as one I2C transfer.
 
-        Each message reaches the chip at the time its bytes are on the wire; the transfer's
-        whole time is spent (virtual clock moved on, or a real-time wait) before returning.
+        Each message reaches the chip at the time its bytes are on the wire, which is free
+        once the previous transfer's last byte has left it; the transfer's time is spent
+        (virtual clock moved on, or a real-time wait of all but :data:`MIN_WAIT_S`) before
+        returning.
         """
         if self.closed:
             raise OSError(errno.EBADF, "bus is closed")
-        start_s = self.clock()
+        start_s = max(self.clock(), self._wire_free_s)
         rendered_s = self._rendered_s()
         lengths = [p[2] if isinstance(p[2], int) else len(p[2]) for p in parts]
         total_s = self.timing.transfer_s(lengths)
@@ -295,6 +307,7 @@ class EmulatedBus:
         finally:
             if not self._virtual:
                 self._credit_render(start_s, total_s, self._rendered_s() - rendered_s)
+            self._wire_free_s = start_s + total_s
             self._spend(start_s, total_s)
 
     def _rendered_s(self) -> float:
