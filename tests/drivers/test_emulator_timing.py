@@ -16,7 +16,7 @@ from driver_support import next_frame
 from smbus2 import i2c_msg
 
 from drivers import registers as R
-from drivers.emulator import EmulatedBus, ManualClock
+from drivers.emulator import MIN_WAIT_S, EmulatedBus, ManualClock
 from drivers.emulator_timing import BusTiming
 from drivers.errors import DataError, DuplicateFrame
 from drivers.vl53l7cx import VL53L7CX, swap_words
@@ -237,3 +237,20 @@ def test_the_emulators_rendering_never_costs_the_chip_a_frame(scene, fw1):
     assert drv.stats.corrupt == 0
     assert lost <= 1      # one frame a stall of the machine itself may cost; unfixed: >= 4
     assert bus.render_credit_s >= 12 * 0.050
+
+
+def test_polls_in_real_time_take_their_wire_time_in_few_waits(scene, monkeypatch):
+    # 200 data-ready-sized reads back to back: the wire is busy for each one's full time
+    # (the next starts when the last byte left), but the caller waits only once a
+    # millisecond has built up, not 200 times for 0.13 ms (each wait a thread wake-up).
+    bus = EmulatedBus(scene, "left")
+    waits = []
+    real_sleep = time.sleep
+    monkeypatch.setattr(time, "sleep", lambda s: (waits.append(s), real_sleep(s)))
+    one_s = BusTiming().transfer_s([2, 4])
+    start_s = time.monotonic()
+    for _ in range(200):
+        _read(bus, 0x0000, 4)
+    elapsed_s = time.monotonic() - start_s
+    assert elapsed_s >= 200 * one_s - MIN_WAIT_S
+    assert len(waits) <= 200 * one_s / MIN_WAIT_S + 1
