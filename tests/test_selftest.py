@@ -83,9 +83,10 @@ def test_selftest_cli_writes_the_report_and_recording(tmp_path, monkeypatch, cap
                  str(tmp_path / "st")])
     out = capsys.readouterr().out
     report = json.loads((tmp_path / "st" / "report.json").read_text())
-    # real time on a shared machine: the verdict may vary, the exit status must match it
-    assert code == (0 if report["passed"] else 1), out
-    assert report["recording_frames"] > 0
+    # real time: a frame a machine stall costs counts as missed, which passes (so does one
+    # torn read per configuration); the emulator's own rendering no longer tears any
+    assert code == 0, out
+    assert report["passed"] is True and report["recording_frames"] > 0
     assert all(r["found"] and len(r["ranging"]) == 6 for r in report["sensors"].values())
     assert "Attach this folder" in (tmp_path / "st" / "report.txt").read_text()
     assert "WARNING firmware: ST's VL53L5CX image" in out
