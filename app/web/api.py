@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Literal
 
 from fastapi import APIRouter, Depends, Request, Response
@@ -57,6 +58,19 @@ class SensorHealthOut(BaseModel):
                                 "uploaded to an L7CX")
 
 
+class HistoryHealthOut(BaseModel):
+    state: Literal["starting", "ok", "stopped", "closed", "read_only"] = Field(
+        description="stopped: a write failed (full disk ...): see detail; tracking goes on")
+    detail: str
+    path: str
+    queued: int
+    written_positions: int
+    written_events: int
+    dropped: int = Field(description="rows lost: queue full or a failed write")
+    db_bytes: int | None
+    renamed_aside: str | None = Field(description="where an unreadable database was moved")
+
+
 class HealthOut(BaseModel):
     status: Literal["ok", "degraded", "down"]
     mode: Literal["real", "sim", "replay"]
@@ -67,6 +81,7 @@ class HealthOut(BaseModel):
     ws_clients: int
     recording: dict[str, Any] | None = None
     uptime_s: float
+    history: HistoryHealthOut | None = Field(None, description="null: history is off")
 
 
 class GridOut(BaseModel):
@@ -145,6 +160,8 @@ async def get_health(request: Request, response: Response) -> Any:
         "sensors": {sid: serialize.sensor_health(h) for sid, h in health.items()},
         "viser_port": svc.viser_port, "ws_clients": svc.ws_clients,
         "recording": svc.controller.recording, "uptime_s": round(svc.uptime_s(), 1),
+        "history": None if svc.history is None else dataclasses.asdict(
+            svc.history.store.status()),
     }
 
 
