@@ -180,7 +180,9 @@ def test_a_zone_turns_occupied_when_the_target_walks_in_and_clears_when_it_leave
                    for m in changes)
         assert cleared["cause"] == "hold_expired" and "longer than hold_s 0.5 s" in \
             cleared["reason"]
-        assert removed_at is not None and 0.5 <= cleared["t"] - removed_at <= 3.0
+        # the hold runs from the last snapshot that saw the target, which may come up to a
+        # frame period (1/15 s) before the test took it away
+        assert removed_at is not None and 0.5 - 1 / 15 <= cleared["t"] - removed_at <= 3.0
 
 
 def test_put_config_with_zones_points_to_the_zones_endpoint(tmp_path: Path,
