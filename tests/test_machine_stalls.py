@@ -6,8 +6,10 @@ from __future__ import annotations
 import os
 import random
 import subprocess
+import threading
 import time
 
+import pytest
 from machine_stalls import MachineStalls, machine_stalls, missed, unexplained_holes
 
 
@@ -49,3 +51,22 @@ def test_only_gaps_a_stall_accounts_for_are_excused() -> None:
     assert unexplained_holes(frames[:3], MachineStalls(stalls=[(10.05, 10.16)]), period) == []
     assert unexplained_holes(frames[:3], MachineStalls(stalls=[(10.05, 10.14)]), period) == [
         (2, 5)]
+
+
+def test_a_threads_wait_for_a_cpu_is_read_per_thread() -> None:
+    # Linux's run delay of a thread that only sleeps barely moves; the window arithmetic
+    # takes the samples around it and the most of the threads with that name
+    with machine_stalls() as probe:
+        sleeper = threading.Thread(target=time.sleep, args=(0.3,), name="sensor-test_0")
+        sleeper.start()
+        sleeper.join()
+    assert probe.delays, "no run delay read (needs /proc/self/task/*/schedstat)"
+    assert any(name == "sensor-test_0" for name, _tid in probe.delays)
+    assert probe.thread_delay_s("sensor-test", 0.0, time.monotonic()) < 0.1
+    made = MachineStalls(delays={("sensor-x_0", 1): [(1.0, 0.5), (1.1, 0.5), (1.2, 0.7)],
+                                 ("sensor-x_0", 2): [(1.0, 0.0), (1.2, 0.05)]})
+    assert made.thread_delay_s("sensor-x", 1.05, 1.15) == pytest.approx(0.2)
+    assert made.thread_delay_s("sensor-y", 1.05, 1.15) == 0.0
+    frames = [(1, 1.0), (2, 1.1), (4, 1.2)]   # one frame missing: needs 0.05 s held
+    assert unexplained_holes(frames, made, 0.1, "sensor-x") == []
+    assert unexplained_holes(frames, made, 0.1) == [(2, 4)]

@@ -117,7 +117,7 @@ async def test_a_blocked_event_loop_loses_no_chip_frame(tmp_path: Path, firmware
         assert health[sid].state == "ok" and health[sid].errors == 0
         # every chip frame arrived, in order: the chip's frame counter has no hole that a
         # machine stall does not explain (the blocks above are the loop's, not the machine's)
-        holes = unexplained_holes(frames, stalls, 1 / 15)
+        holes = unexplained_holes(frames, stalls, 1 / 15, f"sensor-{sid}")
         assert holes == [], f"{sid}: chip frames lost between {holes}"
         # and each was counted once: frames read = frames the listener saw (none coalesced)
         assert health[sid].frames == len(frames)
@@ -180,8 +180,9 @@ async def test_frames_the_chip_overwrote_are_counted_as_missed(
     own = [(a, b) for (a, t_a), (b, t_b) in itertools.pairwise(left)
            if t_a <= start_s and t_b >= end_s]
     assert len(own) == 1 and 4 <= own[0][1] - own[0][0] - 1 <= 6
-    assert [h for h in unexplained_holes(left, stalls, period_s) if h not in own] == []
-    assert unexplained_holes(seen["right"], stalls, period_s) == []
+    assert [h for h in unexplained_holes(left, stalls, period_s, "sensor-left")
+            if h not in own] == []
+    assert unexplained_holes(seen["right"], stalls, period_s, "sensor-right") == []
     for sid in ("left", "right"):   # every frame lost is counted, the machine's included
         assert health[sid].frames_missed == missed(seen[sid])
         exported = svc.metrics.registry.get_sample_value("tof_tracker_frames_missed_total",

@@ -196,8 +196,9 @@ def faulted_frames_used(snaps: list[Snapshot]) -> list[str]:
 def seq_holes(obs: ObservedService, frames: list[ZoneFrame]) -> list[tuple[int, int]]:
     """Consecutive frame seqs that are not +1 apart (the driver counts chip frames) and
     that no stall of the machine itself explains (``tests/machine_stalls.py``)."""
+    reader = f"sensor-{frames[0].sensor_id}" if frames else None   # its executor's thread
     return unexplained_holes([(f.seq, f.t_s) for f in frames], obs.stalls,
-                             1.0 / obs.settings.ranging_hz)
+                             1.0 / obs.settings.ranging_hz, reader)
 
 
 def free_port() -> int:
