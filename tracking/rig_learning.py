@@ -531,6 +531,10 @@ class RigLearner:
                 f"the target shows as a band {band:+.0f} deg from vertical in its zones in "
                 f"{sil.diagonal[best]} of {sil.frames} frames, upright in {sil.upright}")
             self._reset_sensor(j)
+            # The bootstrap's excess and convention were fitted with the wrong zone
+            # shapes: it runs again, as after a column decision.
+            self._bootstrapped = False
+            self._boot_frames.clear()
             changed = True
         return changed
 
