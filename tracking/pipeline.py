@@ -28,8 +28,6 @@ from tracking.rig_learning import LearnedRig, LearnerConfig, RigLearner
 from tracking.tracker import Tracker, TrackerConfig
 
 ESTIMATORS = ("paper", "paper-program", "best")
-_TARGET_CODES = np.array([USED, OUTLIER])
-"""Zone reasons of the zones that explain a fitted target."""
 
 
 class Pipeline:
@@ -133,7 +131,15 @@ class Pipeline:
         self._pairs += 1
         if self._background_ready() and self._pairs % self.background_every:
             return
-        target = None if fit is None else np.isin(fit.code, _TARGET_CODES)
+        target = None
+        if fit is not None:
+            used = fit.code == USED
+            rejected = fit.code == OUTLIER
+            # Only a fit that explains its zones is a target to protect: one that rejects
+            # more zones than it keeps (a floor band seen through a roll the header does
+            # not know, a board) lets them all learn, and so vanishes.
+            if np.count_nonzero(used) > np.count_nonzero(rejected):
+                target = used | rejected
         z = self.rig.resolution
         for j, p in enumerate(self.rig.sensors):
             frame = frames.get(p.id)

@@ -63,6 +63,37 @@ def test_online_learning_from_the_empty_stretch_then_tracking() -> None:
     assert last.valid and np.hypot(last.x_mm - 330.0, last.y_mm - 660.0) < 15.0
 
 
+def test_a_target_there_from_the_first_frame_is_not_learned_away() -> None:
+    # A still target in view when the service starts: the zones that explain the track
+    # learn nothing, so after 4 s (three times what the background needs to be learned)
+    # it is still tracked where it stands.
+    from drivers.sim.scene import Scene
+
+    scene = Scene.paper_rig((470.0, 500.0), physics="ideal", seed=3)
+    pipe = Pipeline(Rig.paper(resolution=64))
+    results = [pipe.process({s: scene.measure(s, 64, k / 15.0) for s in ("left", "right")},
+                            k / 15.0) for k in range(60)]
+    last = results[-10:]
+    assert all(r.valid for r in last)
+    assert max(np.hypot(r.x_mm - 470.0, r.y_mm - 500.0) for r in last) < 15.0
+
+
+def test_a_floor_band_seen_through_an_unknown_roll_is_learned_away() -> None:
+    # Both sensors rolled 135 deg in their brackets, the header says level: in the empty
+    # frame the floor shows as a diagonal band of returns 0.8-1.3 m away that the first
+    # fits call a target (measured: 63 of 75 empty frames with a position while such fits
+    # froze their zones). A fit that rejects more zones than it keeps protects nothing,
+    # so the band becomes background within a few seconds: no position in the last 2 s.
+    from drivers.sim.scene import Scene, SensorError
+
+    errors = {s: SensorError(roll_deg=135.0) for s in ("left", "right")}
+    scene = Scene.paper_rig(None, physics="ideal", seed=5, sensor_errors=errors)
+    pipe = Pipeline(Rig.paper(resolution=64))
+    results = [pipe.process({s: scene.measure(s, 64, k / 15.0) for s in ("left", "right")},
+                            k / 15.0) for k in range(75)]
+    assert not any(r.valid for r in results[-30:])
+
+
 def test_background_round_trips_through_plain_json() -> None:
     bg = captured_background(16)
     text = json.dumps(bg.to_dict())
