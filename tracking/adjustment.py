@@ -35,7 +35,7 @@ from numpy.typing import NDArray
 
 from tracking.geometry import DistanceModel
 from tracking.layout import UPRIGHT, ZoneLayout
-from tracking.model import arc_zone_constants
+from tracking.model import zone_cos_centre
 
 FloatArray = NDArray[np.float64]
 
@@ -81,10 +81,9 @@ def convention_factor(resolution: int, layout: ZoneLayout = UPRIGHT,
                       distance_model: DistanceModel = "axial") -> FloatArray:
     """Per chip zone, what turns a reading of the *other* distance convention into one of
     ``distance_model``: the zone's radial-to-axial factor (``int cos^3 / int cos^2`` over
-    the zone, :func:`tracking.model.arc_zone_constants`) on an axial rig, its inverse on a
+    the zone, :func:`tracking.model.zone_cos_centre`) on an axial rig, its inverse on a
     radial one; shape (Z,)."""
-    cos_centre = arc_zone_constants(resolution, layout.fov_scale)[1][layout.permutation(
-        resolution)]
+    cos_centre = zone_cos_centre(resolution, layout.fov_scale)[layout.permutation(resolution)]
     return np.asarray(cos_centre if distance_model == "axial" else 1.0 / cos_centre)
 
 

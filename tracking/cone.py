@@ -19,7 +19,7 @@ centroid and spread match. The reported range is::
     r = sum_pieces int b(phi) half / t_h dphi / sum_pieces int a(phi) half / t_h^2 dphi
 
 integrated on each piece continuously with the substitution of
-:func:`tracking.model.arc_returns` (``sin(theta) = D sin(psi) / R``: a smooth integrand, a
+the level arc model it replaced (``sin(theta) = D sin(psi) / R``: a smooth integrand, a
 few Gauss-Legendre nodes per piece), times the zone's radial-to-axial factor under the
 ``axial`` convention. Level and rolled sensors cost the same (one to three pieces a zone,
 one vectorised pass), the prediction is smooth in the candidate position, and the

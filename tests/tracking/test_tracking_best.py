@@ -31,7 +31,7 @@ def test_best_noise_free_within_2mm_over_the_frame(
     # Every one of the 56 spots within 2 mm (issue 8). The data are the simulator's integer
     # millimetres, so a zone's distance carries up to 0.5 mm of rounding; the simulator
     # samples each zone with sub-rays 0.75 degrees apart (drivers/sim/scene.py), the estimator
-    # integrates the cone continuously (tracking.model.arc_returns): neither the rounding
+    # integrates the cone continuously (tracking.cone): neither the rounding
     # nor the remaining sampling ripple of the simulator may move the fit by 2 mm.
     errs = _errors(resolution, backgrounds[resolution])
     assert errs.max() < 2.0, f"worst {errs.max():.2f} mm at {GRID[int(errs.argmax())]}"
