@@ -55,7 +55,7 @@ SUBRAYS_PER_AXIS = {16: 6, 64: 4}
 """Sub-rays per zone axis of the *sampled* model: 2.5 degrees apart at 4x4, 1.875 at 8x8,
 so a 100 mm cylinder (2.9 degrees wide at 2 m) always meets some. It is a quadrature of the
 cone's integral with a millimetre ripple as sub-rays cross the cylinder's edge; calibration
-and non-level rigs use it, the estimator uses :class:`ArcModel` for level sensors."""
+and a known floor use it, the estimator fits :mod:`tracking.cone`."""
 
 
 def default_subrays_per_axis(resolution: int) -> int:
