@@ -4,8 +4,10 @@ The acquisition loop calls :meth:`Scene3D.publish` (O(1): it stores the snapshot
 a publisher thread). The publisher renders at most ``scene3d_max_hz`` from whatever is
 newest, one ``server.atomic()`` batch per update, assigning properties of nodes created
 once, so a slow 3D client never slows acquisition or grows memory (viser coalesces unsent
-updates per node). Panel controls that change the service go through the controller, on
-the service's own asyncio loop: the same functions the REST API calls.
+updates per node). While no browser has the view open it draws nothing (the dashboard
+unloads a hidden 3D view, so a closed tab costs the Pi no CPU). Panel controls that change
+the service go through the controller, on the service's own asyncio loop: the same
+functions the REST API calls.
 
 viser is imported lazily in :meth:`Scene3D.start` so that ``--no-3d`` and a 32-bit Pi can
 run the service without it.
@@ -137,7 +139,8 @@ class Scene3D:
 
     def __init__(self, settings: Settings, rig: Rig, controller: SceneController | None, *,
                  host: str | None = None, port: int | None = None,
-                 max_hz: float | None = None, offline_ok: bool = True) -> None:
+                 max_hz: float | None = None, offline_ok: bool = True,
+                 draw_without_viewers: bool = False) -> None:
         self.settings = settings
         self.host = host if host is not None else settings.host
         self.requested_port = port if port is not None else settings.viser_port
@@ -145,6 +148,9 @@ class Scene3D:
         if not 0 < self.max_hz <= 240:
             raise ValueError(f"max_hz = {self.max_hz}: must be in (0, 240]")
         self.offline_ok = offline_ok
+        self.draw_without_viewers = draw_without_viewers
+        """False (the service): no browser connected, no drawing. True: draw anyway, for
+        tests that read the nodes with no browser attached."""
         """True: serve only the packaged, prebuilt client (no build step, no internet)."""
         self._controller = controller
         self._rig = rig
@@ -161,6 +167,8 @@ class Scene3D:
         self._view_dirty = False
         self.published = 0
         self.rendered = 0
+        self.skipped = 0
+        """Snapshots not drawn because no browser had the 3D view open."""
         self.render_errors = 0
         self.last_action_error: str | None = None
 
@@ -261,6 +269,7 @@ class Scene3D:
             "clients": len(self.server.get_clients()) if running else 0,
             "published": self.published,
             "rendered": self.rendered,
+            "skipped": self.skipped,
             "render_errors": self.render_errors,
             "max_hz": self.max_hz,
         }
@@ -296,6 +305,13 @@ class Scene3D:
             if snapshot is None or (snapshot is drawn and rig is None
                                     and not self._view_dirty):
                 continue
+            if not self._has_viewers():
+                # Nobody looks (the dashboard unloads a hidden 3D view): no work, no
+                # messages. A viewer that connects gets the scene as last drawn and the
+                # next snapshot within a frame period.
+                self.skipped += 1
+                self._stopping.wait(period_s)
+                continue
             started = time.monotonic()
             try:
                 self._render_once(snapshot, rig)
@@ -305,6 +321,12 @@ class Scene3D:
                 if self.render_errors == 1 or self.render_errors % 1000 == 0:
                     log.exception("3D scene update failed (%d so far)", self.render_errors)
             self._stopping.wait(max(0.0, period_s - (time.monotonic() - started)))
+
+    def _has_viewers(self) -> bool:
+        server = self._server
+        if self.draw_without_viewers:
+            return True
+        return server is not None and bool(server.get_clients())
 
     def _render_once(self, snapshot: Snapshot, rig: Rig | None) -> None:
         from app.scene3d.build import render

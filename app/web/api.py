@@ -73,6 +73,8 @@ class HealthOut(BaseModel):
     paused: bool
     sensors: dict[str, SensorHealthOut]
     viser_port: int | None = Field(description="3D scene port in use (null: 3D off)")
+    viser_viewers: int | None = Field(None, description="browsers showing the 3D view now "
+                                      "(it draws nothing while this is 0; null: 3D off)")
     ws_clients: int
     recording: dict[str, Any] | None = None
     uptime_s: float
@@ -154,6 +156,7 @@ async def get_health(request: Request, response: Response) -> Any:
         "paused": svc.acquisition.paused,
         "sensors": {sid: serialize.sensor_health(h) for sid, h in health.items()},
         "viser_port": svc.viser_port, "ws_clients": svc.ws_clients,
+        "viser_viewers": None if svc.scene3d is None else svc.scene3d.status()["clients"],
         "recording": svc.controller.recording, "uptime_s": round(svc.uptime_s(), 1),
         "history": None if svc.history is None else dataclasses.asdict(
             svc.history.store.status()),

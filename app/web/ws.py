@@ -1,4 +1,5 @@
-"""``WS /ws``: a ``hello``, then ``frame`` messages at up to the chip rate, ``job`` messages
+"""``WS /ws``: a ``hello``, then ``frame`` messages at up to the chip rate (each with the
+server's own latency figure, ``server_latency_ms``), ``job`` messages
 whenever a job changes (app/jobs) and ``zone`` messages whenever a zone does (app/zones).
 
 Each client has a one-item slot in the hub (newest wins), its own sender task and its own
@@ -171,10 +172,24 @@ async def _send_loop(websocket: WebSocket, svc: Any, sub: Any, client: _Client) 
                 await asyncio.sleep(wait_s)
                 snap = sub.poll() or snap
         text, newest_s = messages.frame(snap)
+        now_s = monotonic()
+        if newest_s is not None:
+            latency_s = max(0.0, now_s - newest_s)
+            text = with_latency(text, latency_s)
+            observe(latency_s)
         await send({"type": "websocket.send", "text": text})
         last_sent_s = monotonic()
-        if newest_s is not None:
-            observe(max(0.0, last_sent_s - newest_s))
+
+
+def with_latency(text: str, latency_s: float) -> str:
+    """The encoded ``frame`` message with ``server_latency_ms`` added: the server's own
+    measure, on its monotonic clock, from the read of the newest sensor frame in it to
+    this client's send. A page shows it as the server's latency; unlike
+    ``Date.now() - server_time`` it does not depend on the two machines' clocks agreeing.
+
+    The message is encoded once per snapshot for every client; this appends one field to
+    that text (a copy, no re-encoding)."""
+    return f'{text[:-1]},"server_latency_ms":{latency_s * 1000.0:.1f}}}'
 
 
 async def _receive_loop(websocket: WebSocket, client: _Client) -> tuple[int | None, str]:

@@ -17,8 +17,10 @@ def settings() -> Settings:
 
 @pytest.fixture
 def scene(settings: Settings) -> Iterator[Scene3D]:
-    """A started view-only Scene3D on an ephemeral port, stopped afterwards."""
-    s = Scene3D(settings, settings.rig(), None, port=0, host="127.0.0.1")
+    """A started view-only Scene3D on an ephemeral port, stopped afterwards; it draws with
+    no browser attached, so tests can read the nodes."""
+    s = Scene3D(settings, settings.rig(), None, port=0, host="127.0.0.1",
+                draw_without_viewers=True)
     s.start()
     yield s
     s.stop()

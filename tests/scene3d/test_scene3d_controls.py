@@ -20,7 +20,8 @@ async def _wait_for(predicate: object, timeout_s: float = 10.0) -> bool:
 
 async def test_controls_call_the_controller_on_its_loop(settings: Settings) -> None:
     controller = RecordingController(loop=asyncio.get_running_loop())
-    scene = Scene3D(settings, settings.rig(), controller, host="127.0.0.1", port=0)
+    scene = Scene3D(settings, settings.rig(), controller, host="127.0.0.1", port=0,
+                    draw_without_viewers=True)
     await asyncio.to_thread(scene.start)
     try:
         gui = scene._gui
@@ -42,7 +43,8 @@ async def test_service_state_shows_in_panel_without_calling_back(settings: Setti
     """A snapshot saying 'paused' / estimator 'paper' (e.g. set over REST) updates the
     widgets; that must not be mistaken for a viewer's click and sent back."""
     controller = RecordingController(loop=asyncio.get_running_loop())
-    scene = Scene3D(settings, settings.rig(), controller, host="127.0.0.1", port=0)
+    scene = Scene3D(settings, settings.rig(), controller, host="127.0.0.1", port=0,
+                    draw_without_viewers=True)
     await asyncio.to_thread(scene.start)
     try:
         rig = scene.nodes.rig
@@ -67,7 +69,8 @@ async def test_failed_action_is_reported_in_the_panel(settings: Settings) -> Non
             raise ValueError(f"estimator {name!r} is not available")
 
     controller = Refusing(loop=asyncio.get_running_loop())
-    scene = Scene3D(settings, settings.rig(), controller, host="127.0.0.1", port=0)
+    scene = Scene3D(settings, settings.rig(), controller, host="127.0.0.1", port=0,
+                    draw_without_viewers=True)
     await asyncio.to_thread(scene.start)
     try:
         async with ViserProtocolClient(scene.port) as client:
@@ -85,7 +88,8 @@ async def test_failed_action_is_reported_in_the_panel(settings: Settings) -> Non
 async def test_with_a_token_the_panel_offers_no_state_changes(auth_token: str) -> None:
     settings = _bare_settings(auth_token=auth_token)
     controller = RecordingController(loop=asyncio.get_running_loop(), auth_required=True)
-    scene = Scene3D(settings, settings.rig(), controller, host="127.0.0.1", port=0)
+    scene = Scene3D(settings, settings.rig(), controller, host="127.0.0.1", port=0,
+                    draw_without_viewers=True)
     await asyncio.to_thread(scene.start)
     try:
         gui = scene._gui
