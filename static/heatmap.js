@@ -3,6 +3,10 @@
 // Zone k = row * N + col in chip order; tracking/geometry.py documents that column 0 is the
 // sensor's RIGHTMOST column seen from behind. So screen column c (0 = left) shows chip
 // column N - 1 - c, and screen row r shows chip row r (row 0 at the top).
+// Hovering or tapping a zone says in words what it read and what the tracker made of it.
+
+import { palette } from "./theme.js";
+import { zoneDetail } from "./words.js";
 
 export const RANGE_MM = 2000;
 const VALID = new Set([5, 6, 9]);
@@ -89,10 +93,11 @@ export class Heatmap {
     const ctx = this.canvas.getContext("2d");
     ctx.clearRect(0, 0, px, px);
     const g = this.grid;
+    const pal = palette();
     if (!g || !g.distance_mm) {
-      ctx.fillStyle = "#333";
+      ctx.fillStyle = pal["heat-empty"];
       ctx.fillRect(0, 0, px, px);
-      ctx.fillStyle = "#bbb";
+      ctx.fillStyle = pal.muted;
       ctx.textAlign = "center";
       ctx.font = `${Math.round(px / 12)}px system-ui, sans-serif`;
       ctx.fillText("no frame", px / 2, px / 2);
@@ -117,11 +122,11 @@ export class Heatmap {
           ctx.fillStyle = colourFor(g.distance_mm[k]);
           filled++;
         } else {
-          ctx.fillStyle = "#2a2a2a";
+          ctx.fillStyle = pal["heat-empty"];
         }
         ctx.fillRect(x + 1, y + 1, cell - 2, cell - 2);
         if (!valid) {
-          ctx.strokeStyle = "#666";
+          ctx.strokeStyle = pal["heat-cross"];
           ctx.lineWidth = Math.max(1, cell / 30);
           ctx.beginPath();
           ctx.moveTo(x + cell * 0.3, y + cell * 0.3);
@@ -135,7 +140,7 @@ export class Heatmap {
           ctx.fillText(String(d), x + cell / 2, y + cell / 2);
         }
         if (used.has(k)) {
-          ctx.strokeStyle = "#ff3b30";
+          ctx.strokeStyle = pal["heat-used"];
           ctx.lineWidth = Math.max(2, cell / 12);
           ctx.strokeRect(x + ctx.lineWidth / 2 + 1, y + ctx.lineWidth / 2 + 1,
             cell - ctx.lineWidth - 2, cell - ctx.lineWidth - 2);
@@ -155,11 +160,7 @@ export class Heatmap {
     const r = Math.floor(((event.clientY - rect.top) / rect.height) * n);
     if (c < 0 || r < 0 || c >= n || r >= n) { this.tooltip.hidden = true; return; }
     const k = zoneAt(n, r, c);
-    const reason = (g.reasons && g.reasons[k]) || "?";
-    this.tooltip.textContent =
-      `zone ${k}: ${g.distance_mm[k]} mm, status ${g.target_status[k]}, ` +
-      `targets ${g.nb_target_detected[k]}` +
-      (g.range_sigma_mm ? `, sigma ${g.range_sigma_mm[k]} mm` : "") + ` - ${reason}`;
+    this.tooltip.textContent = zoneDetail(g.sensor, n, r, c, k, g);
     this.tooltip.hidden = false;
   }
 }

@@ -5,6 +5,7 @@
 // view.setZones(zones) when the zones change and view.onZoneEvent() on "zone" messages.
 
 import { el } from "./dom.js";
+import { palette } from "./theme.js";
 
 const RANGES = [["hour", "Last hour", 3600], ["day", "Last day", 86400], ["week", "Last week", 604800]];
 const CELL_MM = { hour: 50, day: 50, week: 100 };
@@ -147,7 +148,8 @@ export class HistoryView {
       ctx.fillStyle = heat(c.seconds / peak);
       ctx.fillRect(px, py, side + 0.5, side + 0.5);
     }
-    ctx.strokeStyle = "rgba(223, 231, 242, 0.6)";
+    ctx.strokeStyle = palette().fg;
+    ctx.globalAlpha = 0.6;
     ctx.lineWidth = 1;
     for (const z of this.zones) {
       ctx.beginPath();
@@ -158,6 +160,7 @@ export class HistoryView {
       ctx.closePath();
       ctx.stroke();
     }
+    ctx.globalAlpha = 1;
   }
 
   renderBars(zones) {
@@ -200,15 +203,16 @@ export class HistoryView {
     const label = 110 * dpr;
     const x = (t) => label + ((t - since) / (until - since)) * (canvas.width - label - 4 * dpr);
     ctx.font = `${Math.round(11 * dpr)}px system-ui, sans-serif`;
+    const pal = palette();
     ids.forEach((id, i) => {
       const y = i * lane;
       const zone = this.zones.find((z) => z.id === id);
-      ctx.fillStyle = "#8fa0b8";
+      ctx.fillStyle = pal.muted;
       ctx.fillText((zone && zone.name) || id, 2 * dpr, y + lane * 0.7);
-      ctx.fillStyle = "#11161f";
+      ctx.fillStyle = pal["heat-empty"];
       ctx.fillRect(label, y + 3 * dpr, canvas.width - label, lane - 6 * dpr);
       let start = null;
-      ctx.fillStyle = "#3ecf8e";
+      ctx.fillStyle = pal.ok;
       for (const e of events.filter((ev) => ev.zone === id)) {
         if (e.event === "occupied") start = e.t;
         if (e.event === "cleared") {
@@ -218,7 +222,7 @@ export class HistoryView {
       }
       if (start !== null) ctx.fillRect(x(start), y + 3 * dpr, Math.max(2 * dpr, x(until) - x(start)), lane - 6 * dpr);
     });
-    ctx.fillStyle = "#8fa0b8";
+    ctx.fillStyle = pal.muted;
     const y = canvas.height - 3 * dpr;
     ctx.textAlign = "left";
     ctx.fillText(new Date(since * 1000).toLocaleString(), label, y);

@@ -2,7 +2,10 @@
 // the WebSocket's `job` messages (sent on every change), one progress line per job.
 // The dashboard only calls `start(path, body)` and passes WebSocket messages to `onMessage`.
 
-const LABELS = { background: "Background capture", recording: "Recording" };
+import { headers } from "./auth.js";
+
+const LABELS = { background: "Background capture", recording: "Recording",
+  "calibration-capture": "Calibration spot", "calibration-fit": "Calibration fit" };
 const TERMINAL = new Set(["done", "failed", "cancelled"]);
 const KEEP_FINISHED = 3;
 
@@ -20,17 +23,15 @@ function describe(job) {
 }
 
 export class JobsView {
-  constructor(container, { token = () => "", say = () => {} } = {}) {
+  constructor(container, { say = () => {}, kinds = null } = {}) {
     this.container = container;
-    this.token = token;
     this.say = say;
+    this.kinds = kinds; // only these kinds (null: all)
     this.rows = new Map();
   }
 
   headers() {
-    const headers = { "Content-Type": "application/json" };
-    if (this.token()) headers.Authorization = `Bearer ${this.token()}`;
-    return headers;
+    return headers({ "Content-Type": "application/json" });
   }
 
   // Start a job; a 409 that names the job already running shows that one instead.
@@ -42,6 +43,11 @@ export class JobsView {
       data = await res.json().catch(() => ({}));
     } catch (err) {
       this.say(`request failed: ${err}`, true);
+      return null;
+    }
+    if (res.status === 401) {
+      window.dispatchEvent(new CustomEvent("login-needed", { detail: data.detail }));
+      this.say("this needs the write token: log in first (Settings)", true);
       return null;
     }
     if (res.status === 202) {
@@ -67,7 +73,7 @@ export class JobsView {
   }
 
   onMessage(msg) {
-    if (msg.type !== "job") return;
+    if (msg.type !== "job" || (this.kinds && !this.kinds.includes(msg.kind))) return;
     const known = this.rows.get(msg.id);
     // messages may cross a poll or a reconnect: never show a job going back
     if (known && (TERMINAL.has(known.job.state) || msg.progress < known.job.progress)) return;

@@ -1,51 +1,69 @@
-// WebSocket connection that reconnects by itself (exponential backoff, 0.5 s to 10 s).
+// The page's side of the live connection (static/live-worker.js holds the WebSocket).
+//
+// Frames are drawn at the display's pace: on each animation frame the page draws the
+// newest frame it was handed and asks for the next one; the worker keeps only the newest
+// meanwhile. So a busy page skips frames but never shows old ones as live, and memory
+// never grows. `stats()` gives what the page itself measured (frames drawn per second,
+// the age of the drawn frame), for the header and the tests.
+
+const WINDOW_MS = 2000;
 
 export class Live {
-  constructor(path, { onHello, onFrame, onState, onMessage, maxHz = null } = {}) {
-    this.path = path;
+  constructor(path, { onHello, onFrame, onLink, onMessage, maxHz = null } = {}) {
     this.onHello = onHello || (() => {});
-    this.onFrame = onFrame || (() => {});
-    this.onState = onState || (() => {});
-    this.onMessage = onMessage || (() => {}); // every other type (job, zone, zones, ...)
-    this.maxHz = maxHz;
-    this.delayMs = 500;
-    this.socket = null;
-    this.closedByUs = false;
+    this.onFrame = onFrame || (() => {}); // (msg, info) once per animation frame at most
+    this.onLink = onLink || (() => {});
+    this.onMessage = onMessage || (() => {});
+    this.pending = null;
+    this.drawn = [];      // [epoch ms drawn, age ms] over the last WINDOW_MS
+    this.skipped = 0;
+    this.lastAgeMs = null;
+    this.worker = new Worker("/static/live-worker.js");
+    this.worker.onmessage = (event) => this.receive(event.data);
+    this.worker.postMessage({ kind: "start", path, maxHz });
+    this.worker.postMessage({ kind: "want" });
+    this.tick = this.tick.bind(this);
+    requestAnimationFrame(this.tick);
+    document.addEventListener("visibilitychange", () => {
+      if (!document.hidden) this.worker.postMessage({ kind: "reconnect" });
+    });
+    window.addEventListener("online", () => this.worker.postMessage({ kind: "reconnect" }));
   }
 
-  url() {
-    const scheme = location.protocol === "https:" ? "wss:" : "ws:";
-    return `${scheme}//${location.host}${this.path}`;
+  receive(data) {
+    if (data.kind === "frame") this.pending = data;
+    else if (data.kind === "hello") this.onHello(data.msg);
+    else if (data.kind === "event") this.onMessage(data.msg);
+    else if (data.kind === "link") this.onLink(data);
   }
 
-  connect() {
-    this.onState("connecting");
-    const socket = new WebSocket(this.url());
-    this.socket = socket;
-    socket.onopen = () => {
-      this.delayMs = 500;
-      this.onState("open");
-      if (this.maxHz) socket.send(JSON.stringify({ type: "subscribe", max_hz: this.maxHz }));
-    };
-    socket.onmessage = (event) => {
-      let msg;
-      try { msg = JSON.parse(event.data); } catch { return; }
-      if (msg.type === "hello") this.onHello(msg);
-      else if (msg.type === "frame") this.onFrame(msg);
-      else this.onMessage(msg);
-    };
-    socket.onclose = (event) => {
-      this.socket = null;
-      if (this.closedByUs) return;
-      this.onState("closed", event.code, event.reason);
-      setTimeout(() => this.connect(), this.delayMs);
-      this.delayMs = Math.min(this.delayMs * 2, 10000);
-    };
-    socket.onerror = () => socket.close();
+  tick() {
+    requestAnimationFrame(this.tick);
+    const frame = this.pending;
+    if (frame === null) return;
+    this.pending = null;
+    this.worker.postMessage({ kind: "want" });
+    this.onFrame(frame.msg);
+    const at = performance.timeOrigin + performance.now();
+    // from the sensor frame's read on the server to its drawing here: the server's own
+    // share (it measures it on its clock) plus the time since it arrived in this page
+    const pageMs = at - frame.arrivedAt;
+    const serverMs = frame.msg.server_latency_ms;
+    this.lastAgeMs = pageMs + (typeof serverMs === "number" ? serverMs : 0);
+    this.skipped = frame.skipped;
+    this.drawn.push([at, this.lastAgeMs, pageMs]);
+    while (this.drawn.length && at - this.drawn[0][0] > WINDOW_MS) this.drawn.shift();
   }
 
-  close() {
-    this.closedByUs = true;
-    if (this.socket) this.socket.close();
+  stats() {
+    const at = performance.timeOrigin + performance.now();
+    const recent = this.drawn.filter(([t]) => at - t <= WINDOW_MS);
+    return {
+      drawnPerS: recent.length / (WINDOW_MS / 1000),
+      ageMs: this.lastAgeMs,
+      maxAgeMs: recent.length ? Math.max(...recent.map((d) => d[1])) : null,
+      pageMs: recent.length ? recent[recent.length - 1][2] : null,
+      skipped: this.skipped,
+    };
   }
 }

@@ -7,6 +7,8 @@
 // "zones" messages.
 
 import { el } from "./dom.js";
+import { palette } from "./theme.js";
+import { zoneStateWords } from "./words.js";
 
 const KIND_LABEL = { presence: "presence", entry: "entry (gate)", exclusion: "exclusion" };
 const SNAP_MM = 5;
@@ -212,7 +214,8 @@ export class ZoneEditor {
         (COLOURS[state] || COLOURS.empty).line;
       const reason = live && live.reason ? live.reason : this.dirty ? "not saved yet" : "";
       row.querySelector(".zone-reason").textContent = live
-        ? `${live.state}${live.tracks && live.tracks.length ? ` (track ${live.tracks.join(", ")})` : ""}`
+        ? `${zoneStateWords(live.state)}${live.tracks && live.tracks.length
+          ? ` (track ${live.tracks.join(", ")})` : ""}`
         : "not saved yet";
       row.title = reason;
     }
@@ -391,7 +394,8 @@ export class ZoneEditor {
     const z = this.draft[hit];
     const live = this.live.get(z.id);
     const rect = this.plan.canvas.getBoundingClientRect();
-    this.tip.textContent = `${z.name || z.id} · ${z.kind} · ${live ? live.state : "not saved"}`
+    this.tip.textContent = `${z.name || z.id} · ${KIND_LABEL[z.kind] || z.kind} zone · ${
+      live ? zoneStateWords(live.state) : "not saved yet"}`
       + (live && live.reason ? `\n${live.reason}` : "")
       + (live && live.since ? `\nsince ${new Date(live.since * 1000).toLocaleTimeString()}` : "");
     this.tip.style.left = `${e.clientX - rect.left + 14}px`;
@@ -402,6 +406,7 @@ export class ZoneEditor {
   // -- overlay: called by the floor plan on every redraw -------------------------------
 
   draw(ctx, { toPx, dpr }) {
+    const fg = palette().fg;
     const path = (pts) => {
       ctx.beginPath();
       pts.forEach(([x, y], i) => {
@@ -424,16 +429,17 @@ export class ZoneEditor {
       ctx.stroke();
       ctx.setLineDash([]);
       const [cx, cy] = toPx(...centroid(z.points_mm));
-      ctx.fillStyle = "#dfe7f2";
+      ctx.fillStyle = fg;
       ctx.font = `${Math.round(12 * dpr)}px system-ui, sans-serif`;
       ctx.textAlign = "center";
       ctx.fillText(z.name || z.id, cx, cy);
       if (live && key !== "empty" && key !== "entry") {
         ctx.fillStyle = colour.line;
-        ctx.fillText(key === "exclusion" ? "excluded" : live.state, cx, cy + 14 * dpr);
+        ctx.fillText(key === "exclusion" ? "excluded" : zoneStateWords(live.state).split(" (")[0],
+          cx, cy + 14 * dpr);
       }
       if (i === this.selected) {
-        ctx.fillStyle = "#dfe7f2";
+        ctx.fillStyle = fg;
         for (const [x, y] of z.points_mm) {
           const [px, py] = toPx(x, y);
           ctx.fillRect(px - 4 * dpr, py - 4 * dpr, 8 * dpr, 8 * dpr);
@@ -444,12 +450,12 @@ export class ZoneEditor {
       const pts = this.pointer ? [...this.drawing, this.pointer] : this.drawing;
       if (pts.length) {
         path(pts);
-        ctx.strokeStyle = "#ffffff";
+        ctx.strokeStyle = fg;
         ctx.lineWidth = 1.5 * dpr;
         ctx.setLineDash([4 * dpr, 4 * dpr]);
         ctx.stroke();
         ctx.setLineDash([]);
-        ctx.fillStyle = "#ffffff";
+        ctx.fillStyle = fg;
         for (const [x, y] of this.drawing) {
           const [px, py] = toPx(x, y);
           ctx.fillRect(px - 3 * dpr, py - 3 * dpr, 6 * dpr, 6 * dpr);

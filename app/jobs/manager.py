@@ -104,8 +104,8 @@ class JobKind:
     ``prepare`` runs in the request, before the job exists: it validates and completes the
     parameters or raises :class:`ControlError` (422 / 409), so a request that cannot work
     is refused at once instead of becoming a failed job. ``exclusive_with`` names other
-    kinds that must not run at the same time (a background capture and a calibration
-    capture both need the scene to themselves).
+    kinds that must not run at the same time, either way round (a background capture and a
+    calibration capture both need the scene to themselves).
     """
 
     name: str
@@ -172,7 +172,8 @@ class JobManager:
             raise ControlError("the service is shutting down; no new jobs", status=503)
         kind = self._kinds[kind_name]
         blockers = {kind.name} | kind.exclusive_with
-        running = next((j for j in self._active.values() if j.kind in blockers), None)
+        running = next((j for j in self._active.values() if j.kind in blockers
+                        or kind.name in self._kinds[j.kind].exclusive_with), None)
         if running is not None:
             raise JobConflict(running)
         prepared = kind.prepare(params or {})

@@ -332,7 +332,19 @@ class Acquisition:
         by default 10 s or three times the capture at the current rate, raises
         ``TimeoutError`` when the sensors deliver too few frames.
         """
-        wanted = pairs or self.background_pairs()
+        collected = await self.collect_pairs(pairs or self.background_pairs(), timeout_s,
+                                             on_pair)
+        await self._in_pipeline(self.pipeline.capture_background, collected)
+        return self.background
+
+    async def collect_pairs(self, wanted: int, timeout_s: float | None = None,
+                            on_pair: Callable[[int, int], None] | None = None
+                            ) -> list[dict[str, ZoneFrame]]:
+        """The next ``wanted`` published frame pairs (each: the sensors that delivered).
+
+        ``on_pair(n, wanted)`` after each; ``TimeoutError`` after ``timeout_s`` (default 10 s
+        or three times the collection at the current rate) with too few frames.
+        """
         if timeout_s is None:
             timeout_s = max(10.0, 3.0 * wanted / self.settings.ranging_hz)
         collected: list[dict[str, ZoneFrame]] = []
@@ -350,8 +362,21 @@ class Acquisition:
                             on_pair(len(collected), wanted)
         finally:
             self.hub.unsubscribe(sub)
-        await self._in_pipeline(self.pipeline.capture_background, collected)
-        return self.background
+        return collected
+
+    @property
+    def pipeline_rig(self) -> Rig:
+        """The rig the tracking uses: the configured one, corrected by the calibration."""
+        rig: Rig = getattr(self.pipeline, "rig", self.rig)
+        return rig
+
+    async def rebuild_pipeline(self) -> None:
+        """A fresh pipeline from the factory (a calibration was applied or undone); a
+        captured background model is kept, the track and the trail start again."""
+        keep = None if getattr(self.pipeline, "learn_online", True) else self.background
+        self.pipeline = await self._in_pipeline(self._pipeline_factory, self.rig,
+                                                self.settings.estimator, keep)
+        self._trail.clear()
 
     # -- health -------------------------------------------------------------------------
 

@@ -12,7 +12,7 @@ from pydantic import BaseModel, ConfigDict, Field
 from app import __version__
 from app.service.control import ControlError, Controller
 from app.web import serialize
-from app.web.auth import require_token
+from app.web.auth import require_token, token_ok
 from app.web.config_schema import ConfigOut
 from app.web.errors import ErrorBody as ErrorBody
 from app.web.errors import control_error as control_error
@@ -171,6 +171,21 @@ async def get_frames(request: Request) -> Any:
     if snap is None:
         return _no_data()
     return serialize.frames(snap)
+
+
+class AuthOut(BaseModel):
+    required: bool = Field(description="writes need 'Authorization: Bearer <token>'")
+    accepted: bool = Field(description="the Authorization header of this request is good "
+                           "for writes (always true when no token is required)")
+
+
+@router.get("/api/auth", response_model=AuthOut, tags=["read"], operation_id="checkAuth")
+async def get_auth(request: Request) -> Any:
+    """Whether writes need a token and whether this request's token is right: the
+    dashboard's login checks a token here before it remembers it."""
+    settings = _service(request).settings
+    return {"required": settings.auth_token is not None,
+            "accepted": token_ok(settings, request.headers.get("authorization"))}
 
 
 @router.get("/api/config", tags=["config"], response_model=ConfigOut,

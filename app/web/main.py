@@ -26,9 +26,11 @@ from starlette.routing import Match
 from starlette.types import ASGIApp, Message, Receive, Scope, Send
 
 from app import __version__
+from app.calibration.control import CalibrationControl
 from app.config import Settings
 from app.config_problems import place
 from app.jobs.background import background_kind
+from app.jobs.calibration import calibration_kinds
 from app.jobs.manager import JobManager
 from app.jobs.model import Job
 from app.recordings.library import RecordingLibrary
@@ -85,7 +87,10 @@ class Service:
         self.hub = Hub(on_drop=self.metrics.ws_dropped.inc)
         self.messages = serialize.MessageCache()
         self.store = StateStore(settings.state_dir())
-        self.calibration = calibration
+        self.calibrations = CalibrationControl(
+            settings.state_dir(), rig=lambda: self.acquisition.rig,
+            rebuild=lambda: self.acquisition.rebuild_pipeline(), started_with=calibration,
+            mode=mode)
         self.enable_3d = settings.enable_3d if enable_3d is None else enable_3d
         factory = pipeline_factory or self._default_pipeline_factory
         background = _load_background(self.store, rig.resolution)
@@ -106,8 +111,12 @@ class Service:
                                            int(settings.recordings_max_mb * 1_000_000))
         self.jobs.register(background_kind(self.acquisition, self.store))
         self.jobs.register(recording_kind(self.acquisition, self.recordings))
+        for kind in calibration_kinds(self.acquisition, self.calibrations):
+            self.jobs.register(kind)
         self.jobs.listeners.append(self._publish_job)
         self.controller.jobs = self.jobs
+        self.controller.rig_listeners.append(self._broadcast_rig)
+        self.calibrations.listeners.append(self._broadcast_rig)
         self.replay = ReplayControl(self.acquisition, self.controller)
         self.scene3d: Any = None
         self.ws_clients = 0
@@ -123,6 +132,19 @@ class Service:
     @property
     def settings(self) -> Settings:
         return self.acquisition.settings
+
+    @property
+    def calibration(self) -> Any:
+        """The calibration in use (from the start, or applied from the dashboard)."""
+        return self.calibrations.current
+
+    def _broadcast_rig(self, _changed: Rig | None = None) -> None:
+        """A ``rig`` message when the rig changes (a calibration, the zone count, the
+        target radius): pages redraw the sensors without reconnecting. It is the rig the
+        tracking uses (the calibration applied), as in the ``hello``."""
+        self.hub.publish_event("rig", serialize.dumps(
+            {"type": "rig", "rig": serialize.rig_info(self.acquisition.pipeline_rig)}
+        ).decode())
 
     @property
     def viser_port(self) -> int | None:
@@ -142,7 +164,7 @@ class Service:
     def hello(self) -> dict[str, Any]:
         acq = self.acquisition
         return serialize.hello_message(
-            acq.rig, self.mode, self.viser_port,
+            acq.pipeline_rig, self.mode, self.viser_port,
             {sid: r.source.bytes_per_frame for sid, r in acq.runners.items()},
             self.settings.ranging_hz, self.settings.estimator)
 
@@ -359,6 +381,7 @@ def create_app(settings: Settings, mode: Mode = "sim", *,
     app.state.service = service
     _install_error_handlers(app)
     install_openapi(app)
+    from app.calibration.routes import router as calibration_router
     from app.jobs.routes import router as jobs_router
     from app.recordings.routes import router as recordings_router
     from app.replay.routes import router as replay_router
@@ -373,6 +396,7 @@ def create_app(settings: Settings, mode: Mode = "sim", *,
     app.include_router(jobs_router)
     app.include_router(recordings_router)
     app.include_router(replay_router)
+    app.include_router(calibration_router)
     app.include_router(ws_router)
     root = static_dir()
 
