@@ -57,7 +57,7 @@ def test_the_dashboard_captures_the_background_and_shows_its_progress(
         served_slow: str, browser: Any, tmp_path: Path, artifacts_dir: Path) -> None:
     page, tried = offline_page(browser)
     page.goto(served_slow + "/")
-    page.wait_for_function("document.getElementById('conn').textContent === 'live'",
+    page.wait_for_function("document.body.dataset.link === 'live'",
                            timeout=15000)
     # record every progress value the job line shows, as the page shows it
     page.evaluate("""() => {

@@ -72,7 +72,7 @@ def test_dashboard_shows_the_live_simulated_rig(served: str, artifacts_dir: Path
         try:
             page = browser.new_page(viewport={"width": 1280, "height": 900})
             page.goto(served + "/")
-            page.wait_for_function("document.getElementById('conn').textContent === 'live'",
+            page.wait_for_function("document.body.dataset.link === 'live'",
                                    timeout=15000)
             assert page.locator("#badge").inner_text() == "SIMULATED"
             # heatmaps fill: each draws its valid zones (the frame's boards are always seen)
@@ -121,7 +121,7 @@ def test_dashboard_shows_the_live_simulated_rig(served: str, artifacts_dir: Path
             page.screenshot(path=str(artifacts_dir / "dashboard.png"), full_page=True)
             phone = browser.new_page(viewport={"width": 390, "height": 844})
             phone.goto(served + "/")
-            phone.wait_for_function("document.getElementById('conn').textContent === 'live'",
+            phone.wait_for_function("document.body.dataset.link === 'live'",
                                     timeout=15000)
             width = phone.evaluate("document.documentElement.scrollWidth")
             assert width <= 390, f"page scrolls sideways on a phone: {width} px"

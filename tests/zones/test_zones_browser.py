@@ -20,8 +20,8 @@ BIG_ZONE_MM = [(40, 120), (900, 120), (900, 880), (40, 880)]
 
 
 def click_world(page: Any, x_mm: float, y_mm: float) -> None:
-    box = page.locator("#floorplan").bounding_box()
-    cx, cy = page.evaluate(f"window.tofTracker.plan.toCss({x_mm}, {y_mm})")
+    box = page.locator("#zone-plan").bounding_box()
+    cx, cy = page.evaluate(f"window.tofTracker.zonePlan.toCss({x_mm}, {y_mm})")
     page.mouse.click(box["x"] + cx, box["y"] + cy)
 
 
@@ -29,8 +29,8 @@ def open_dashboard(browser: Any, url: str) -> Any:
     page = browser.new_page(viewport={"width": 1280, "height": 1000}, accept_downloads=True)
     errors: list[str] = []
     page.on("pageerror", lambda exc: errors.append(str(exc)))
-    page.goto(url + "/")
-    page.wait_for_function("document.getElementById('conn').textContent === 'live'",
+    page.goto(url + "/#zones")
+    page.wait_for_function("document.body.dataset.link === 'live'",
                            timeout=15000)
     page.errors = errors
     return page
@@ -65,15 +65,15 @@ def test_draw_a_zone_watch_it_turn_occupied_reload_and_see_history(
                 timeout=60000)
             assert httpx.get(f"{served}/api/zones").json()["zones"][0]["occupied"]
             # hovering the zone says why it is in its state
-            click_box = page.locator("#floorplan").bounding_box()
-            cx, cy = page.evaluate("window.tofTracker.plan.toCss(470, 500)")
+            click_box = page.locator("#zone-plan").bounding_box()
+            cx, cy = page.evaluate("window.tofTracker.zonePlan.toCss(470, 500)")
             page.mouse.move(click_box["x"] + cx, click_box["y"] + cy)
             tip = page.locator(".zone-tip")
             tip.wait_for(state="visible", timeout=5000)
             assert "Walkway" in tip.inner_text() and "track" in tip.inner_text()
-            page.locator("#floorplan").screenshot(path=str(artifacts_dir / "zones-plan.png"))
+            page.locator("#zone-plan").screenshot(path=str(artifacts_dir / "zones-plan.png"))
             page.screenshot(path=str(artifacts_dir / "zones-editor.png"),
-                            clip=_union(page, ".plan", ".zones"))
+                            clip=_union(page, ".zones-page .plan", ".zones"))
             # reload: the zone is still there (saved on the server)
             page.reload()
             page.wait_for_function("document.querySelectorAll('.zone-row').length === 1",
@@ -81,6 +81,7 @@ def test_draw_a_zone_watch_it_turn_occupied_reload_and_see_history(
             name = page.locator(".zone-row input[aria-label='zone name']").input_value()
             assert name == "Walkway"
             # history: events and the heatmap of where the person has been
+            page.click("#tabs [data-tab='history']")
             page.click("#history-panel button[data-range='hour']")
             page.wait_for_function(
                 "document.querySelectorAll('#history-events li[data-event=\"occupied\"]')"
@@ -129,9 +130,9 @@ def test_edit_delete_export_and_import_zones(served: str, tmp_path: Path) -> Non
                                    timeout=15000)
             # drag the desk's corner (400, 500) to (450, 550): select it, then drag
             click_world(page, 250, 350)
-            box = page.locator("#floorplan").bounding_box()
-            ax, ay = page.evaluate("window.tofTracker.plan.toCss(400, 500)")
-            bx, by = page.evaluate("window.tofTracker.plan.toCss(450, 550)")
+            box = page.locator("#zone-plan").bounding_box()
+            ax, ay = page.evaluate("window.tofTracker.zonePlan.toCss(400, 500)")
+            bx, by = page.evaluate("window.tofTracker.zonePlan.toCss(450, 550)")
             page.mouse.move(box["x"] + ax, box["y"] + ay)
             page.mouse.down()
             page.mouse.move(box["x"] + bx, box["y"] + by, steps=5)
