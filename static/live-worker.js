@@ -5,7 +5,7 @@
 // wait for a busy main thread queue up, and a page that then handles them in order shows
 // the past as live: the issue measured 2-23 s. Here each message is read as it arrives,
 // only the newest frame is kept, and the page is handed one frame at a time, when it asks
-// (it asks once per drawing): frames can be skipped, never queued.
+// (it asks again as soon as one has arrived): frames can be skipped, never queued.
 //
 // To the page: {kind: "hello"|"event"|"frame"|"link", ...}
 //   link: {state: "connecting"|"live"|"stale"|"down", silentMs, retryAt, attempt, reason}

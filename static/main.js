@@ -39,7 +39,7 @@ const settings = new SettingsView($("settings-panel"), { onSaved: (config) => {
 const replay = new ReplayView($("replay-panel"));
 const wizard = new CalibrationWizard($("wizard-panel"), new FloorPlan($("calib-plan")));
 const view3d = new View3D({ panel: $("view3d-panel"), toggle: $("toggle3d"), frame: $("iframe3d"),
-  popout: $("full3d"), note: $("no3d") });
+  popout: $("full3d"), note: $("no3d"), softNote: $("soft3d") });
 
 let sensorIds = [];
 let latest = null;

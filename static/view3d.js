@@ -5,12 +5,33 @@
 // open, it is unloaded (about:blank: its connection closes and the server stops drawing
 // for it) whenever it cannot be seen: its page is not the current tab, the browser tab is
 // hidden, or it is scrolled off-screen for more than a moment. Coming back loads it again.
+// Drawn by the CPU (no usable GPU), it is embedded at half resolution.
 // `frame.dataset.state`: "closed", "loaded" or "unloaded" (open but not drawing).
 
+import { isDark, onThemeChange } from "./theme.js";
+
 const OFFSCREEN_GRACE_MS = 1500; // scrolling past it briefly does not reload it
+const SOFTWARE_DPR = 0.5;        // a quarter of the pixels when WebGL is drawn by the CPU
+const SOFTWARE_RENDERERS = /swiftshader|llvmpipe|softpipe|software|basic render/i;
+
+// True when this browser draws WebGL on the CPU (no usable GPU): each 3D frame then costs
+// the whole machine (the page's own drawing waits for it), so the embedded view is drawn
+// at half resolution; "open in its own window" stays at full resolution.
+export function softwareWebGL() {
+  try {
+    const gl = document.createElement("canvas").getContext("webgl");
+    if (!gl) return true;
+    const info = gl.getExtension("WEBGL_debug_renderer_info");
+    const name = info ? gl.getParameter(info.UNMASKED_RENDERER_WEBGL) : gl.getParameter(gl.RENDERER);
+    gl.getExtension("WEBGL_lose_context")?.loseContext();
+    return SOFTWARE_RENDERERS.test(String(name));
+  } catch {
+    return true;
+  }
+}
 
 export class View3D {
-  constructor({ panel, toggle, frame, popout, note }) {
+  constructor({ panel, toggle, frame, popout, note, softNote }) {
     this.panel = panel;
     this.toggle = toggle;
     this.frame = frame;
@@ -21,12 +42,16 @@ export class View3D {
     this.onScreen = false;
     this.tabShown = true;
     this.timer = null;
+    this.software = softwareWebGL();
+    panel.dataset.software = String(this.software);
+    this.softNote = softNote;
     toggle.addEventListener("click", () => this.setOpen(!this.open));
     new IntersectionObserver((entries) => {
       this.onScreen = entries[entries.length - 1].isIntersecting;
       this.update();
     }).observe(frame);
     document.addEventListener("visibilitychange", () => this.update());
+    onThemeChange(() => this.update());
     this.setState("closed");
   }
 
@@ -42,12 +67,14 @@ export class View3D {
       this.unload("closed");
       return;
     }
-    this.url = `${location.protocol}//${location.hostname}:${port}/?hideViserLogo`;
+    const base = `${location.protocol}//${location.hostname}:${port}/?hideViserLogo`;
+    this.url = this.software ? `${base}&fixedDpr=${SOFTWARE_DPR}` : base;
     this.panel.dataset.available = "yes";
-    this.popout.href = this.url;
+    this.popout.href = base;
     this.popout.hidden = false;
     this.toggle.hidden = false;
     this.note.hidden = true;
+    if (this.softNote) this.softNote.hidden = !this.software;
     this.update();
   }
 
@@ -60,6 +87,7 @@ export class View3D {
     this.open = open;
     sessionStorage.setItem("tof-tracker-3d", open ? "open" : "closed");
     this.update();
+    if (open) this.frame.scrollIntoView({ block: "nearest", behavior: "smooth" });
   }
 
   visible() {
@@ -76,8 +104,9 @@ export class View3D {
     }
     clearTimeout(this.timer);
     if (this.visible()) {
-      if (this.frame.dataset.state !== "loaded") {
-        this.frame.src = this.url;
+      const url = isDark() ? `${this.url}&darkMode` : this.url; // the page's theme
+      if (this.frame.dataset.state !== "loaded" || this.frame.src !== url) {
+        this.frame.src = url;
         this.setState("loaded");
       }
     } else if (this.frame.dataset.state === "loaded") {

@@ -1,8 +1,8 @@
 // The page's side of the live connection (static/live-worker.js holds the WebSocket).
 //
 // Frames are drawn at the display's pace: on each animation frame the page draws the
-// newest frame it was handed and asks for the next one; the worker keeps only the newest
-// meanwhile. So a busy page skips frames but never shows old ones as live, and memory
+// newest frame it holds. The worker hands over one frame at a time (the next once this one
+// has arrived) and keeps only the newest meanwhile. So a busy page skips frames but never shows old ones as live, and memory
 // never grows. `stats()` gives what the page itself measured (frames drawn per second,
 // the age of the drawn frame), for the header and the tests.
 
@@ -31,7 +31,10 @@ export class Live {
   }
 
   receive(data) {
-    if (data.kind === "frame") this.pending = data;
+    if (data.kind === "frame") { // keep the newest and ask for the next at once: while the
+      this.pending = data;       // display does not draw (a busy GPU), frames are replaced
+      this.worker.postMessage({ kind: "want" }); // here, one at a time, never queued
+    }
     else if (data.kind === "hello") this.onHello(data.msg);
     else if (data.kind === "event") this.onMessage(data.msg);
     else if (data.kind === "link") this.onLink(data);
@@ -42,7 +45,6 @@ export class Live {
     const frame = this.pending;
     if (frame === null) return;
     this.pending = null;
-    this.worker.postMessage({ kind: "want" });
     this.onFrame(frame.msg);
     const at = performance.timeOrigin + performance.now();
     // from the sensor frame's read on the server to its drawing here: the server's own

@@ -22,7 +22,7 @@ def test_latency_is_appended_to_the_encoded_message() -> None:
 
 def test_each_frame_says_how_old_its_newest_grid_was_when_sent(tmp_path: Path,
                                                                firmware: Any) -> None:
-    app = sim_app(tmp_path, firmware)
+    app, _ = sim_app(tmp_path, firmware)
     with TestClient(app) as client, client.websocket_connect("/ws") as ws:
         assert ws.receive_json()["type"] == "hello"
         seen = []
