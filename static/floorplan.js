@@ -89,12 +89,16 @@ export class FloorPlan {
     const first = (v) => Math.ceil(v / TICK_MM) * TICK_MM;
     ctx.textAlign = "center";
     ctx.textBaseline = "top";
+    const labelled = { x: [], y: [] };
     for (let x = first(b.x0); x <= b.x1; x += TICK_MM) {
       const [px] = toPx(x, b.y0);
       const major = x % LABEL_MM === 0;
       ctx.beginPath(); ctx.moveTo(px, bottom); ctx.lineTo(px, bottom + (major ? 6 : 3) * dpr);
       ctx.stroke();
-      if (major && (x >= 0 || scale * LABEL_MM > 40 * dpr)) ctx.fillText(String(x), px, bottom + 8 * dpr);
+      if (major && (x >= 0 || scale * LABEL_MM > 40 * dpr)) {
+        ctx.fillText(String(x), px, bottom + 8 * dpr);
+        labelled.x.push(x);
+      }
     }
     ctx.textAlign = "right";
     ctx.textBaseline = "middle";
@@ -103,8 +107,13 @@ export class FloorPlan {
       const major = y % LABEL_MM === 0;
       ctx.beginPath(); ctx.moveTo(left, py); ctx.lineTo(left - (major ? 6 : 3) * dpr, py);
       ctx.stroke();
-      if (major) ctx.fillText(String(y), left - 8 * dpr, py);
+      if (major) {
+        ctx.fillText(String(y), left - 8 * dpr, py);
+        labelled.y.push(y);
+      }
     }
+    this.canvas.dataset.ticksX = labelled.x.join(","); // the labelled ticks, mm (for tests)
+    this.canvas.dataset.ticksY = labelled.y.join(",");
     ctx.textAlign = "left";
     ctx.textBaseline = "alphabetic";
     ctx.fillText("x mm", right - 30 * dpr, Math.min(h - 2 * dpr, bottom + 26 * dpr));

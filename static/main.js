@@ -39,7 +39,7 @@ const settings = new SettingsView($("settings-panel"), { onSaved: (config) => {
 const replay = new ReplayView($("replay-panel"));
 const wizard = new CalibrationWizard($("wizard-panel"), new FloorPlan($("calib-plan")));
 const view3d = new View3D({ panel: $("view3d-panel"), toggle: $("toggle3d"), frame: $("iframe3d"),
-  popout: $("full3d"), note: $("no3d"), softNote: $("soft3d") });
+  popout: $("full3d"), note: $("no3d"), softNote: $("soft3d"), hint: $("hint3d") });
 
 let sensorIds = [];
 let latest = null;
@@ -194,7 +194,7 @@ setInterval(() => {
   const s = live.stats();
   const server = latest && typeof latest.server_latency_ms === "number"
     ? latest.server_latency_ms : null;
-  $("fps").textContent = `${s.drawnPerS.toFixed(1)} drawn/s`;
+  $("fps").textContent = `${s.drawnPerS.toFixed(1)} fps`;
   $("fps").title = `frames this page drew per second (measured here); ${s.skipped} frames `
     + "skipped so far because a newer one had arrived";
   $("latency").textContent = server === null ? "server latency – ms"

@@ -71,7 +71,6 @@ export class SettingsView {
       el("p", { class: "hint" }, "These apply at once, without a restart. The server checks "
         + "every change again; a refused one leaves the running settings as they were."),
       this.form,
-      el("div", { class: "form-actions" }, this.saveButton, this.resetButton),
       this.status,
       el("h2", {}, "Write token"),
       this.loginBox,
@@ -97,6 +96,7 @@ export class SettingsView {
   }
 
   buildFields(props) {
+    const actions = el("div", { class: "form-actions" }, this.saveButton, this.resetButton);
     for (const [name, prop] of Object.entries(props)) {
       const schema = plainSchema(prop);
       const id = `setting-${name}`;
@@ -124,6 +124,7 @@ export class SettingsView {
         el("p", { class: "hint", id: `${id}-hint` }, schema.description || "")));
       this.fields.set(name, { schema, input, error });
     }
+    this.form.append(actions); // inside the form: Enter in a field saves too
   }
 
   fill() {
@@ -232,7 +233,9 @@ export class SettingsView {
     const input = el("input", { type: "password", id: "token-input", autocomplete: "current-password",
       "aria-label": "write token", placeholder: "the server's auth_token" });
     const message = el("span", { class: "field-error", id: "login-error", role: "status" });
-    const form = el("form", { class: "login-form" }, input,
+    const user = el("input", { type: "text", autocomplete: "username", value: "tof-tracker",
+      hidden: "", "aria-hidden": "true" }); // password managers want a user name
+    const form = el("form", { class: "login-form" }, user, input,
       el("button", { type: "submit", id: "login-submit" }, "Log in"), message);
     form.addEventListener("submit", async (e) => {
       e.preventDefault();

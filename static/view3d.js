@@ -31,7 +31,7 @@ export function softwareWebGL() {
 }
 
 export class View3D {
-  constructor({ panel, toggle, frame, popout, note, softNote }) {
+  constructor({ panel, toggle, frame, popout, note, softNote, hint }) {
     this.panel = panel;
     this.toggle = toggle;
     this.frame = frame;
@@ -45,6 +45,7 @@ export class View3D {
     this.software = softwareWebGL();
     panel.dataset.software = String(this.software);
     this.softNote = softNote;
+    this.hint = hint;
     toggle.addEventListener("click", () => this.setOpen(!this.open));
     new IntersectionObserver((entries) => {
       this.onScreen = entries[entries.length - 1].isIntersecting;
@@ -64,6 +65,7 @@ export class View3D {
       this.popout.hidden = true;
       this.frame.hidden = true;
       this.note.hidden = false;
+      if (this.hint) this.hint.hidden = true;
       this.unload("closed");
       return;
     }

@@ -113,7 +113,7 @@ const REASON_WORDS = {
   background: "part of the empty scene (the frame or the floor)",
   outlier: "does not agree with the other zones: left out",
   out_of_frame: "points outside the tracked area",
-  unused: "valid, but this estimator did not need it",
+  unused: "not needed by this estimator",
   missing: "no frame from this sensor",
 };
 

@@ -19,6 +19,7 @@ import httpx
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "app"))
 from svc_helpers import FAST_BACKOFF, live_server, make_settings
 
+from app.service.acquisition import Backoff
 from app.service.sources import SimRig, sim_rig
 from app.web.main import create_app
 from drivers.sim.scene import Scene
@@ -34,22 +35,22 @@ def launch_chromium(pw: Any) -> Any:
 
 
 def sim_app(tmp_path: Path, firmware: Any, scene: Scene | None = None,
-            **settings: Any) -> tuple[Any, SimRig]:
+            backoff: Backoff = FAST_BACKOFF, **settings: Any) -> tuple[Any, SimRig]:
     """The service on the simulated rig in this process, and the rig (its emulated buses
     take faults). A still target at (470, 500) unless ``scene``; the simulator's ideal
     physics: these tests are about the page, not the tracking's accuracy."""
     config = make_settings(tmp_path, **settings)
     rig = sim_rig(config, firmware, scene=scene or Scene.paper_rig(
         target_xy_mm=(470.0, 500.0), physics="ideal"))
-    app = create_app(config, "sim", sources=lambda: rig.sources, backoff=FAST_BACKOFF)
+    app = create_app(config, "sim", sources=lambda: rig.sources, backoff=backoff)
     return app, rig
 
 
 @contextmanager
 def served(tmp_path: Path, firmware: Any, scene: Scene | None = None,
-           **settings: Any) -> Iterator[tuple[str, SimRig]]:
+           backoff: Backoff = FAST_BACKOFF, **settings: Any) -> Iterator[tuple[str, SimRig]]:
     """:func:`sim_app` behind uvicorn on 127.0.0.1 (an ephemeral port): its URL and rig."""
-    app, rig = sim_app(tmp_path, firmware, scene, **settings)
+    app, rig = sim_app(tmp_path, firmware, scene, backoff, **settings)
     with live_server(app) as url:
         yield url, rig
 
@@ -115,10 +116,14 @@ class ServeProcess:
 
 
 def open_page(browser: Any, url: str, *, width: int = 1280, height: int = 900,
-              path: str = "/", color_scheme: str = "dark", wait_live: bool = True) -> Any:
-    """A new tab on ``url`` that collects its script errors in ``page.errors``."""
+              path: str = "/", color_scheme: str = "dark", wait_live: bool = True,
+              init_script: str | None = None) -> Any:
+    """A new tab on ``url`` that collects its script errors in ``page.errors``
+    (``init_script`` runs before the page's own scripts)."""
     context = browser.new_context(viewport={"width": width, "height": height},
                                   color_scheme=color_scheme, accept_downloads=True)
+    if init_script is not None:
+        context.add_init_script(init_script)
     page = context.new_page()
     errors: list[str] = []
     page.on("pageerror", lambda exc: errors.append(str(exc)))
