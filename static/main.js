@@ -16,6 +16,7 @@ import { ReplayView } from "./replay.js";
 import { CalibrationWizard } from "./calibrate.js";
 import { api, onAuthChange, loginRequired, refresh as refreshAuth, token } from "./auth.js";
 import { onThemeChange } from "./theme.js";
+import { showMqtt } from "./mqtt.js";
 import { LINK_SHORT, linkWords, positionStatus, sensorDetail, sensorName, sensorState } from "./words.js";
 
 const $ = (id) => document.getElementById(id);
@@ -223,24 +224,8 @@ health.onHealth((h) => {
   const words = rig && rig.messages ? rig.messages : [];
   $("rig").hidden = !words.length;
   $("rig").textContent = words.length ? `Rig (${rig.state}): ${words.join(" · ")}` : "";
-  showMqtt(h.mqtt);
+  showMqtt($("mqtt"), h.mqtt);
 });
-
-function showMqtt(mqtt) {
-  const el = $("mqtt");
-  if (!mqtt || !mqtt.enabled) { el.hidden = true; return; }
-  const labels = { connected: "connected", connecting: "connecting…", reconnecting: "reconnecting…",
-    unreachable: "broker unreachable", auth_failed: "login refused", tls_failed: "TLS failed",
-    stopped: "stopped" };
-  el.hidden = false;
-  el.dataset.state = mqtt.state;
-  el.className = `mqtt ${mqtt.state === "connected" ? "ok" : mqtt.state.endsWith("ing") ? "warn" : "bad"}`;
-  el.textContent = `MQTT: ${labels[mqtt.state] || mqtt.state}`;
-  el.title = [`broker ${mqtt.broker}${mqtt.tls ? " (TLS)" : ""}`, `topics ${mqtt.topic_root}/…`,
-    mqtt.last_error ? `last error: ${mqtt.last_error}` : "",
-    mqtt.retry_in_s != null ? `next attempt in ${Math.round(mqtt.retry_in_s)} s` : ""]
-    .filter(Boolean).join("\n");
-}
 
 function redrawAll() {
   drawLegend($("legend"));

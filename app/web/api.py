@@ -10,6 +10,7 @@ from fastapi.responses import JSONResponse
 from pydantic import BaseModel, ConfigDict, Field
 
 from app import __version__
+from app.integrations.service_bridge import OFF_HEALTH
 from app.service.control import ControlError, Controller
 from app.web import serialize
 from app.web.auth import require_token, token_ok
@@ -53,6 +54,24 @@ class SensorHealthOut(BaseModel):
     bytes_per_frame: int | None
 
 
+class MqttHealthOut(BaseModel):
+    """The MQTT publisher's connection; only ``enabled`` and ``state`` while MQTT is off."""
+
+    enabled: bool
+    state: Literal["off", "connecting", "connected", "reconnecting", "unreachable",
+                   "auth_failed", "tls_failed", "stopped"]
+    broker: str | None = Field(None, description="host:port")
+    tls: bool | None = None
+    node_id: str | None = None
+    topic_root: str | None = Field(None, description="<base_topic>/<node_id>")
+    connected_since: float | None = Field(None, description="Unix time of the connect")
+    last_error: str | None = Field(None, description="what failed and what to check")
+    retry_in_s: float | None = Field(None, description="next connection attempt")
+    attempts: int = 0
+    connects: int = 0
+    published: int = Field(0, description="messages the broker acknowledged")
+    replaced: int = Field(0, description="messages superseded before they were sent")
+    pending: int = Field(0, description="messages waiting (at most one per topic)")
 class HistoryHealthOut(BaseModel):
     state: Literal["starting", "ok", "stopped", "closed", "read_only"] = Field(
         description="stopped: a write failed (full disk ...): see detail; tracking goes on")
@@ -78,6 +97,8 @@ class HealthOut(BaseModel):
     ws_clients: int
     recording: dict[str, Any] | None = None
     uptime_s: float
+    mqtt: MqttHealthOut = Field(description="the MQTT connection (docs/mqtt.md); it never "
+                                "changes status or the HTTP code")
     history: HistoryHealthOut | None = Field(None, description="null: history is off")
 
 
@@ -158,6 +179,7 @@ async def get_health(request: Request, response: Response) -> Any:
         "viser_port": svc.viser_port, "ws_clients": svc.ws_clients,
         "viser_viewers": None if svc.scene3d is None else svc.scene3d.status()["clients"],
         "recording": svc.controller.recording, "uptime_s": round(svc.uptime_s(), 1),
+        "mqtt": OFF_HEALTH if svc.mqtt is None else svc.mqtt.health(),
         "history": None if svc.history is None else dataclasses.asdict(
             svc.history.store.status()),
     }

@@ -29,6 +29,7 @@ from app import __version__
 from app.calibration.control import CalibrationControl
 from app.config import Settings
 from app.config_problems import place
+from app.integrations.service_bridge import build_publisher
 from app.jobs.background import background_kind
 from app.jobs.calibration import calibration_kinds
 from app.jobs.manager import JobManager
@@ -118,6 +119,8 @@ class Service:
         self.controller.rig_listeners.append(self._broadcast_rig)
         self.calibrations.listeners.append(self._broadcast_rig)
         self.replay = ReplayControl(self.acquisition, self.controller)
+        self.mqtt = build_publisher(settings, list(self.acquisition.runners), self.controller,
+                                    zones=self.zones, metrics=self.metrics.registry)
         self.scene3d: Any = None
         self.ws_clients = 0
         self.ws_admission = RateLimit(ADMISSION_RATE_HZ, ADMISSION_BURST)
@@ -187,6 +190,9 @@ class Service:
             log.warning("SIMULATED rig: positions come from the simulator (emulated chips), "
                         "not from real sensors")
         self.acquisition.start()
+        if self.mqtt is not None:
+            self.hub.add_listener(self.mqtt.on_snapshot)
+            self.mqtt.start()
         if self.enable_3d:
             await self._start_scene3d()
 
@@ -208,6 +214,8 @@ class Service:
         log.info("3D scene on port %s", scene.port)
 
     async def stop(self) -> None:
+        if self.mqtt is not None:  # first, so 'offline' goes out while all else still runs
+            await self.mqtt.stop()
         await self.jobs.close()  # recordings closed, captures cancelled: nothing half-done
         await self.acquisition.stop()
         self.zones.runtime.stop(time.time())  # occupied zones clear, and history hears it
