@@ -67,11 +67,15 @@ export class RecordingsView {
 
   onMessage(msg) {
     this.jobs.onMessage(msg);
-    if (msg.type === "job" && msg.kind === "recording"
-        && ["done", "failed", "cancelled"].includes(msg.state)) this.refresh();
+    if (msg.type !== "job" || msg.kind !== "recording") return;
+    // the list follows the recording: its file appears, grows and ends (at most once a
+    // second while it runs, at once when it ends)
+    const ended = ["done", "failed", "cancelled"].includes(msg.state);
+    if (ended || Date.now() - (this.listedAt || 0) > 1000) this.refresh();
   }
 
   async refresh() {
+    this.listedAt = Date.now();
     const res = await fetch("/api/recordings", { headers: headers() });
     if (!res.ok) return;
     const body = await res.json();
