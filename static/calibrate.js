@@ -77,7 +77,8 @@ export class CalibrationWizard {
     if (msg.type !== "job" || ![CAPTURE, FIT].includes(msg.kind)) return;
     if (["done", "failed", "cancelled"].includes(msg.state)) {
       this.busy = false;
-      if (msg.state !== "done") this.say(`${msg.kind === FIT ? "fit" : "capture"} ${msg.state}: `
+      if (msg.state === "done") this.say("");
+      else this.say(`${msg.kind === FIT ? "fit" : "capture"} ${msg.state}: `
         + `${msg.error ? msg.error.detail : ""}`, true);
       this.load();
     }

@@ -47,7 +47,7 @@ const FLAG_WORDS = {
   single_sensor: "one sensor only: position less accurate",
   ambient_degraded: "strong ambient light (sunlight?): position less reliable",
   multiple_targets: "more than one object in view: following one of them",
-  gated: "the position jumped too far to be real: not shown",
+  gated: "a sudden jump: showing the raw reading until the track confirms it",
   stale: "position from an older frame",
   no_triangle: "the two sensors' distances do not meet: no position",
   division_by_zero: "the two sensors' distances do not meet: no position",
