@@ -35,6 +35,11 @@ Pair = Mapping[str, ZoneFrame | None]
 SpotXY = tuple[float, float]
 Progress = Callable[[float, str], None]
 
+FIT_PAIRS_PER_SPOT = 10
+"""Frame pairs per spot the least squares sees (evenly spread over the capture): frames at
+one spot are nearly alike, so more only slow each fit (``calibrate`` takes every 5th); the
+scores use every pair."""
+
 
 @dataclass(frozen=True)
 class SpotScore:
@@ -111,7 +116,8 @@ def _samples(rig: Rig, by_spot: Mapping[SpotXY, Sequence[Pair]],
     frames: list[ZoneFrame] = []
     truth: list[tuple[float, float] | None] = []
     for spot, pairs in by_spot.items():
-        for pair in pairs:
+        step = max(1, len(pairs) // FIT_PAIRS_PER_SPOT)
+        for pair in list(pairs)[::step][:FIT_PAIRS_PER_SPOT]:
             for frame in pair.values():
                 if frame is not None:
                     frames.append(frame)
