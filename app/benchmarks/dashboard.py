@@ -46,21 +46,26 @@ def dashboard(options: BenchOptions) -> Figures:
     from app.calibration.session import default_spots
     from app.web.ws import with_latency
     from drivers.sim.scene import Scene
+    from tracking.frames import ZoneFrame
     from tracking.geometry import Rig
 
     out: Figures = {}
     repeats = 200 if options.quick else 2000
     for resolution, name in ((16, "4x4"), (64, "8x8")):
         text = _frame_text(resolution)
+
+        def append(text: str = text) -> str:
+            return with_latency(text, 0.0042)
+
         out[f"latency_field_{name}"] = {"message_bytes": len(text),
-                                        **time_call(lambda t=text: with_latency(t, 0.0042),
-                                                    repeats=repeats)}
+                                        **time_call(append, repeats=repeats)}
     rig = Rig.paper()
     spots = default_spots(rig)
     empty_scene = Scene.paper_rig(physics="ideal")
-    empty = [{s.id: empty_scene.measure(s.id, 16, k / 15, seq=k) for s in rig.sensors}
-             for k in range(PAIRS)]
-    by_spot = {}
+    empty: list[dict[str, ZoneFrame | None]] = [
+        {s.id: empty_scene.measure(s.id, 16, k / 15, seq=k) for s in rig.sensors}
+        for k in range(PAIRS)]
+    by_spot: dict[tuple[float, float], list[dict[str, ZoneFrame | None]]] = {}
     for spot in spots:
         scene = Scene.paper_rig(target_xy_mm=(spot.x_mm, spot.y_mm), physics="ideal")
         by_spot[(spot.x_mm, spot.y_mm)] = [
