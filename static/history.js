@@ -34,8 +34,11 @@ export class HistoryView {
     this.cells = [];
     this.cellMm = CELL_MM.hour;
     this.zones = [];
+    this.visible = () => true; // the dashboard says when its page is on screen
     this.build(FloorPlan);
-    this.timer = setInterval(() => { if (!document.hidden) this.refresh(); }, REFRESH_MS);
+    this.timer = setInterval(() => {
+      if (!document.hidden && this.visible()) this.refresh();
+    }, REFRESH_MS);
     this.pending = null;
   }
 
@@ -78,7 +81,7 @@ export class HistoryView {
 
   onZoneEvent() { // new events reach the database within about a second
     clearTimeout(this.pending);
-    this.pending = setTimeout(() => this.refresh(), 1500);
+    this.pending = setTimeout(() => { if (this.visible()) this.refresh(); }, 1500);
   }
 
   span() {

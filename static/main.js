@@ -29,6 +29,7 @@ const zonePlan = new FloorPlan($("zone-plan"));
 const heatmaps = [new Heatmap($("heat-0"), $("tooltip")), new Heatmap($("heat-1"), $("tooltip"))];
 const health = new HealthPoller();
 const history = new HistoryView($("history-panel"), FloorPlan);
+history.visible = () => tabs.current === "history"; // no queries for a page out of sight
 const zones = new ZoneEditor(zonePlan, $("zones-panel"), { token,
   onZones: (list) => history.setZones(list) });
 plan.overlays.push({ draw: (ctx, view) => zones.draw(ctx, view) }); // zones on the live plan too
