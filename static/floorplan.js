@@ -114,9 +114,9 @@ export class FloorPlan {
     }
     this.canvas.dataset.ticksX = labelled.x.join(","); // the labelled ticks, mm (for tests)
     this.canvas.dataset.ticksY = labelled.y.join(",");
-    ctx.textAlign = "left";
+    ctx.textAlign = "right";
     ctx.textBaseline = "alphabetic";
-    ctx.fillText("x mm", right - 30 * dpr, Math.min(h - 2 * dpr, bottom + 26 * dpr));
+    ctx.fillText("x mm", right, Math.min(h - 2 * dpr, bottom + 26 * dpr));
     ctx.save();
     ctx.translate(left - 42 * dpr, top + 4 * dpr);
     ctx.rotate(-Math.PI / 2);

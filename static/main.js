@@ -177,6 +177,10 @@ function onLink(next) {
   const state = next.state === "connecting" && next.attempt ? "down" : next.state;
   document.body.dataset.link = state;
   $("conn").textContent = LINK_SHORT[state] || state;
+  if (state !== "live") { // the last values stay, greyed; the status says they are not live
+    $("status").textContent = "Not live";
+    $("status-why").hidden = true;
+  }
   renderBanner();
   if (latest) renderChips(latest);
 }
