@@ -46,6 +46,16 @@ def _nothing_says_ok(page: Any) -> None:
     assert not CLOSE_CODE.search(banner), banner
 
 
+def _goes_grey(page: Any, action: Any, state: str, words: str, shot: Path) -> None:
+    """After ``action()`` the page shows ``state`` with its banner within a second."""
+    action()
+    took = _banner_after(page, time.monotonic(), state)
+    assert took < 1.0, f"{state} banner after {took:.2f} s"
+    assert words in page.locator("#banner").inner_text()
+    _nothing_says_ok(page)
+    page.screenshot(path=str(shot))
+
+
 @pytest.mark.browser
 def test_a_frozen_or_dead_server_greys_the_page_at_once_and_a_restart_is_found(
         tmp_path: Path, browser: Any, artifacts_dir: Path) -> None:
@@ -62,23 +72,12 @@ def test_a_frozen_or_dead_server_greys_the_page_at_once_and_a_restart_is_found(
         assert match, shown
         assert int(match.group(1)) < 1000, shown  # Date.now() - server_time is 3 600 000
 
-        server.freeze()  # frames stop; the socket stays open
-        frozen_at = time.monotonic()
-        took = _banner_after(page, frozen_at, "stale")
-        assert took < 1.0, f"stale banner after {took:.2f} s"
-        assert "No data from the tracker" in page.locator("#banner").inner_text()
-        _nothing_says_ok(page)
-        page.screenshot(path=str(artifacts_dir / "dashboard-stale.png"))
+        _goes_grey(page, server.freeze, "stale", "No data from the tracker",
+                   artifacts_dir / "dashboard-stale.png")  # frames stop, the socket stays
         server.thaw()
         page.wait_for_function("document.body.dataset.link === 'live'", timeout=10000)
-
-        server.stop()  # the socket closes
-        stopped_at = time.monotonic()
-        took = _banner_after(page, stopped_at, "down")
-        assert took < 1.0, f"connection banner after {took:.2f} s"
-        assert "Connection to the tracker lost" in page.locator("#banner").inner_text()
-        _nothing_says_ok(page)
-        page.screenshot(path=str(artifacts_dir / "dashboard-disconnected.png"))
+        _goes_grey(page, server.stop, "down", "Connection to the tracker lost",
+                   artifacts_dir / "dashboard-disconnected.png")  # the socket closes
         # down for a while: the retries back off, but never beyond a few seconds
         page.wait_for_timeout(8000)
         server.start()
