@@ -68,19 +68,25 @@ def test_record_list_download_replay_and_delete(tmp_path: Path, firmware: Any,
         page.wait_for_function("document.getElementById('replay-panel').dataset.paused === "
                                "'true'", timeout=10000)
         assert httpx.get(f"{server.url}/api/replay").json()["paused"] is True
-        page.locator("#replay-seek").fill("1")
+        page.locator("#replay-seek").fill("0.5")
         page.wait_for_function("Math.abs(Number(document.getElementById('replay-panel')"
-                               ".dataset.position) - 1) < 0.2", timeout=10000)
+                               ".dataset.position) - 0.5) < 0.2", timeout=10000)
         page.select_option("#replay-speed", "2")
         page.wait_for_function("document.getElementById('replay-panel').dataset.speed === "
                                "'2'", timeout=10000)
         state_now = httpx.get(f"{server.url}/api/replay").json()
-        assert state_now["speed"] == 2.0 and abs(state_now["position_s"] - 1.0) < 0.2
+        assert state_now["speed"] == 2.0 and abs(state_now["position_s"] - 0.5) < 0.2
         page.click("#replay-play")  # play on, twice as fast
+        started = time.monotonic()
         page.wait_for_function("document.getElementById('replay-panel').dataset.paused === "
                                "'false'", timeout=10000)
-        time.sleep(1.0)
-        assert httpx.get(f"{server.url}/api/replay").json()["position_s"] > 1.5
+        time.sleep(0.5)
+        played = httpx.get(f"{server.url}/api/replay").json()
+        elapsed = time.monotonic() - started
+        # about two recording seconds per second from 0.5 s on (the file lasts about 3 s)
+        assert played["duration_s"] > 2.5
+        assert 0.5 + 0.5 * elapsed < played["position_s"] <= 0.5 + 2.0 * elapsed + 0.2, \
+            (played, elapsed)
         page.locator("#replay-panel").screenshot(path=str(artifacts_dir / "replay.png"))
         show_tab(page, "calibrate")  # not during a replay: said so
         page.wait_for_selector("text=not available during a replay", timeout=10000)
