@@ -1,13 +1,13 @@
-// MQTT status line in the header: polls /api/health (the WebSocket does not carry it).
+// The MQTT line in the header, from /api/health's `mqtt` (the WebSocket does not carry it;
+// static/health.js polls health for every view that needs it).
 
-const POLL_MS = 5000;
 const LABELS = {
   connected: "connected", connecting: "connecting…", reconnecting: "reconnecting…",
   unreachable: "broker unreachable", auth_failed: "login refused", tls_failed: "TLS failed",
   stopped: "stopped",
 };
 
-function show(el, mqtt) {
+export function showMqtt(el, mqtt) {
   if (!mqtt || !mqtt.enabled) {
     el.hidden = true;
     return;
@@ -21,18 +21,3 @@ function show(el, mqtt) {
     mqtt.retry_in_s != null ? `next attempt in ${Math.round(mqtt.retry_in_s)} s` : "",
   ].filter(Boolean).join("\n");
 }
-
-async function poll(el) {
-  try {
-    const res = await fetch("/api/health", { cache: "no-store" });
-    const mqtt = (await res.json()).mqtt;
-    show(el, mqtt);
-    if (mqtt && !mqtt.enabled) return; // off until the service restarts with mqtt.host set
-  } catch (err) {
-    // the WebSocket status already says the server is unreachable
-  }
-  setTimeout(() => poll(el), POLL_MS);
-}
-
-const el = document.getElementById("mqtt");
-if (el) poll(el);

@@ -13,7 +13,7 @@ from app import __version__
 from app.integrations.service_bridge import OFF_HEALTH
 from app.service.control import ControlError, Controller
 from app.web import serialize
-from app.web.auth import require_token
+from app.web.auth import require_token, token_ok
 from app.web.config_schema import ConfigOut
 from app.web.errors import ErrorBody as ErrorBody
 from app.web.errors import control_error as control_error
@@ -97,6 +97,8 @@ class HealthOut(BaseModel):
     paused: bool
     sensors: dict[str, SensorHealthOut]
     viser_port: int | None = Field(description="3D scene port in use (null: 3D off)")
+    viser_viewers: int | None = Field(None, description="browsers showing the 3D view now "
+                                      "(it draws nothing while this is 0; null: 3D off)")
     ws_clients: int
     recording: dict[str, Any] | None = None
     uptime_s: float
@@ -180,6 +182,7 @@ async def get_health(request: Request, response: Response) -> Any:
         "paused": svc.acquisition.paused,
         "sensors": {sid: serialize.sensor_health(h) for sid, h in health.items()},
         "viser_port": svc.viser_port, "ws_clients": svc.ws_clients,
+        "viser_viewers": None if svc.scene3d is None else svc.scene3d.status()["clients"],
         "recording": svc.controller.recording, "uptime_s": round(svc.uptime_s(), 1),
         "mqtt": OFF_HEALTH if svc.mqtt is None else svc.mqtt.health(),
         "history": None if svc.history is None else dataclasses.asdict(
@@ -195,6 +198,21 @@ async def get_frames(request: Request) -> Any:
     if snap is None:
         return _no_data()
     return serialize.frames(snap)
+
+
+class AuthOut(BaseModel):
+    required: bool = Field(description="writes need 'Authorization: Bearer <token>'")
+    accepted: bool = Field(description="the Authorization header of this request is good "
+                           "for writes (always true when no token is required)")
+
+
+@router.get("/api/auth", response_model=AuthOut, tags=["read"], operation_id="checkAuth")
+async def get_auth(request: Request) -> Any:
+    """Whether writes need a token and whether this request's token is right: the
+    dashboard's login checks a token here before it remembers it."""
+    settings = _service(request).settings
+    return {"required": settings.auth_token is not None,
+            "accepted": token_ok(settings, request.headers.get("authorization"))}
 
 
 @router.get("/api/config", tags=["config"], response_model=ConfigOut,
