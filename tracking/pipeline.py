@@ -163,11 +163,11 @@ class Pipeline:
         raw = self._best.estimate_raw(frames, self.background, hint)
         if self.learn_online:
             self._learn_background(frames, self._best.last_fit)
-        if raw.valid and self.learn_online and not self._background_ready():
-            # Until the empty scene is known (20 frames), a board seen by a sensor whose
-            # zone grid runs otherwise than the header says (mirrored, upside down), or the
-            # floor seen through a roll it does not know, by one sensor or both, would pass
-            # as a target: no position then (the fit still runs, for the rig learner).
+        if raw.valid and "single_sensor" in raw.flags and self.learn_online \
+                and not self._background_ready():
+            # Until the empty scene is known, a board seen by one sensor whose zone grid
+            # runs otherwise than the header says (mirrored, upside down) would pass as a
+            # target: only both sensors together may report one then.
             raw = raw._replace(valid=False, x_mm=None, y_mm=None, sigma_mm=None,
                                covariance_mm2=None,
                                flags=(*raw.flags, "learning_background", "no_target"))
