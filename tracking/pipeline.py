@@ -30,6 +30,12 @@ from tracking.tracker import Tracker, TrackerConfig
 ESTIMATORS = ("paper", "paper-program", "best")
 
 
+def _explains(fit: FitEvidence) -> bool:
+    """Whether a fit keeps more zones than it rejects: a cylinder, not a floor band or a
+    board that the fit could only half explain."""
+    return int(np.count_nonzero(fit.code == USED)) > int(np.count_nonzero(fit.code == OUTLIER))
+
+
 class Pipeline:
     """One rig's estimator, background model and tracker."""
 
@@ -132,14 +138,11 @@ class Pipeline:
         if self._background_ready() and self._pairs % self.background_every:
             return
         target = None
-        if fit is not None:
-            used = fit.code == USED
-            rejected = fit.code == OUTLIER
+        if fit is not None and _explains(fit):
             # Only a fit that explains its zones is a target to protect: one that rejects
             # more zones than it keeps (a floor band seen through a roll the header does
             # not know, a board) lets them all learn, and so vanishes.
-            if np.count_nonzero(used) > np.count_nonzero(rejected):
-                target = used | rejected
+            target = (fit.code == USED) | (fit.code == OUTLIER)
         z = self.rig.resolution
         for j, p in enumerate(self.rig.sensors):
             frame = frames.get(p.id)
@@ -163,11 +166,14 @@ class Pipeline:
         raw = self._best.estimate_raw(frames, self.background, hint)
         if self.learn_online:
             self._learn_background(frames, self._best.last_fit)
-        if raw.valid and "single_sensor" in raw.flags and self.learn_online \
-                and not self._background_ready():
+        fit = self._best.last_fit
+        if raw.valid and self.learn_online and not self._background_ready() and (
+                "single_sensor" in raw.flags or fit is None or not _explains(fit)):
             # Until the empty scene is known, a board seen by one sensor whose zone grid
             # runs otherwise than the header says (mirrored, upside down) would pass as a
-            # target: only both sensors together may report one then.
+            # target, and so would the floor seen by both through a roll the header does
+            # not know: only both sensors together, with a fit that keeps more zones than
+            # it rejects, may report one then.
             raw = raw._replace(valid=False, x_mm=None, y_mm=None, sigma_mm=None,
                                covariance_mm2=None,
                                flags=(*raw.flags, "learning_background", "no_target"))

@@ -385,6 +385,8 @@ class RigLearner:
         self._rows_evidence: list[tuple[str, str] | None] = [None] * s
         self._rows_open = [False] * s
         self._cols_ratio: list[float | None] = [None] * s
+        self._cols_assumed = [False] * s
+        """Columns reversed on the floor test's word alone, until the column test checks."""
         self._learned = self._snapshot()
 
     # --- the pipeline's interface ------------------------------------------------------
@@ -470,6 +472,14 @@ class RigLearner:
                 self._rows_evidence[j] = ("reversed", f"its top rows see the floor: {where}")
                 if not self._rows_reversed[j]:
                     self._rows_reversed[j] = True
+                    if not self._cols_done[j]:
+                        # Rows reversed alone is a mirror image turned over; the common
+                        # case is a sensor upside down (rows and columns). Take that until
+                        # the column test says otherwise (with the rows' grid wrong, the
+                        # joint fit drops the sensor and the column test would never see
+                        # a frame).
+                        self._cols_reversed[j] = not self._cols_reversed[j]
+                        self._cols_assumed[j] = True
                     self._reset_sensor(j)
                     changed = True
             elif bottom >= need and (bottom + 1) >= ratio * (top + 1):
@@ -773,6 +783,11 @@ class RigLearner:
                 changed = True
             elif as_is * cfg.ratio <= flip or informative[j] >= cfg.mirror_max_frames:
                 self._cols_done[j] = True
+                if as_is * cfg.ratio <= flip and self._cols_assumed[j]:
+                    # The columns the floor test assumed are confirmed: that is evidence.
+                    self._cols_ratio[j] = flip / as_is
+                    changed = True
+                self._cols_assumed[j] = False
         return changed
 
     # --- continuous: Gauss-Newton with the positions eliminated --------------------------
@@ -1006,6 +1021,10 @@ class RigLearner:
         name = ZoneLayout(self._rows_reversed[j], self._cols_reversed[j]).orientation
         if name == "upright":
             return None
+        evidence = self._rows_evidence[j]
+        if self._cols_assumed[j] and evidence is not None:
+            return (f"sensor {self._ids[j]} looks turned over ({evidence[1]}); which way "
+                    "its columns run is checked on the target")
         ratio = self._cols_ratio[j]
         why = [f"{_orientation_phrase(name)} fits {ratio:.0f}x better"] if ratio else []
         evidence = self._rows_evidence[j]
