@@ -14,7 +14,8 @@ Discrete questions, each decided when one answer fits several times
 * **Rows** (which way is up): from the learned background. The floor is a large surface
   below the sensors; the zones that look down at it return it, while the zones that look
   up see nothing within range (a ceiling is 1.5-2 m farther). Floor returns in the top
-  rows and none in the bottom ones mean the rows run upside down.
+  rows and none in the bottom ones mean the rows run upside down; until the column test
+  has seen the target, the columns are taken reversed too (a sensor upside down).
 * **Columns** (mirrored or not): from the target, seen by both sensors. Each sensor alone
   gives the target's range and bearing (a single-sensor fit); a grid whose columns run the
   other way puts it at the mirror image about the sensor's optical axis. Of the four
