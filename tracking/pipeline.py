@@ -83,7 +83,8 @@ class Pipeline:
 
     def _systematic_cov(self) -> NDArray[np.float64]:
         """What the rig's uncertainty adds to every position's covariance (mm^2): the
-        learner's parameters propagated, or the calibration's leave-one-spot-out error,
+        learner's parameters propagated (its prior before its first step), or the
+        calibration's leave-one-spot-out error,
         plus a floor for what no model here describes (``systematic_floor_mm``). Unlike
         the noise, it does not average out over frames, so it is added after the tracker."""
         key = -1 if self.learner is None else self.learner.frames_seen
@@ -95,8 +96,12 @@ class Pipeline:
         out = np.eye(2) * floor * floor
         if self.learner is not None and self.learner.learn_continuous:
             rig = self.learner.position_covariance
-            if rig is not None:
-                out = out + rig
+            if rig is None:
+                # Before its first learning step the learner knows only its prior: a range
+                # excess common to both sensors shifts the position by about as much.
+                prior = self.learner.config.prior_excess_mm
+                rig = np.eye(2) * prior * prior
+            out = out + rig
         self._sys_cache = (key, out)
         return out
 

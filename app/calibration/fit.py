@@ -7,7 +7,9 @@ positions are from the spot before and after the calibration, and with the fit m
 without that spot (leave one spot out: what the calibration does for a place it has not
 seen), plus the zone residuals before and after and the fitted values.
 
-Blocking (a few seconds of least squares): call it from a worker thread.
+A fit is refused (``problems``) by the same rules as ``tof-tracker calibrate``
+(:func:`tracking.calibration.check_plausible`). Blocking (a few seconds of least squares):
+call it from a worker thread.
 """
 
 from __future__ import annotations
@@ -25,6 +27,7 @@ from tracking.calibration import (
     Calibration,
     CalibrationReport,
     Sample,
+    check_plausible,
     fit_calibration,
     samples_from_frames,
 )
@@ -165,33 +168,6 @@ def fit_spots(rig: Rig, empty: Sequence[Pair], by_spot: Mapping[SpotXY, Sequence
             progress(0.3 + 0.7 * done / steps, f"spot ({spot[0]:g}, {spot[1]:g}) left out")
         scores.append(SpotScore(spot, len(pairs), before, after, out_mm))
     left_rms = math.sqrt(sum(v * v for v in left.values()) / len(left)) if left else None
-    return FitOutcome(report, cal, tuple(scores), left_rms, tuple(problems(rig, cal, left_rms)))
+    return FitOutcome(report, cal, tuple(scores), left_rms,
+                      tuple(check_plausible(report, rig, left_rms)))
 
-
-MAX_LEFT_OUT_RMS_MM = 30.0
-"""A fit whose left-out spots come out further off than this (RMS) does not carry over to
-places it has not seen: spots mislabelled or swapped, or a rig the model does not fit."""
-MAX_BASELINE_SHARE = 0.05
-RADIUS_RANGE = (0.5, 2.0)
-
-
-def problems(rig: Rig, cal: Calibration, left_out_rms_mm: float | None) -> list[str]:
-    """Why this fit must not be applied, one sentence each (empty: it is plausible)."""
-    out = []
-    if left_out_rms_mm is not None and left_out_rms_mm > MAX_LEFT_OUT_RMS_MM:
-        out.append(f"a spot left out of the fit comes out {left_out_rms_mm:.0f} mm off (RMS "
-                   f"over the spots, limit {MAX_LEFT_OUT_RMS_MM:g} mm): check that the target "
-                   "stood on the spot each capture names, then capture again")
-    if cal.baseline_mm is not None and rig.baseline_mm > 0 and \
-            abs(cal.baseline_mm / rig.baseline_mm - 1) > MAX_BASELINE_SHARE:
-        out.append(f"the fitted baseline {cal.baseline_mm:.0f} mm is "
-                   f"{abs(cal.baseline_mm / rig.baseline_mm - 1):.0%} from the configured "
-                   f"{rig.baseline_mm:.0f} mm (limit {MAX_BASELINE_SHARE:.0%}): measure it and "
-                   "fix the sensors' x_mm")
-    if cal.target_radius_mm is not None and not \
-            RADIUS_RANGE[0] * rig.target_radius_mm <= cal.target_radius_mm \
-            <= RADIUS_RANGE[1] * rig.target_radius_mm:
-        out.append(f"the fitted target radius {cal.target_radius_mm:.0f} mm is outside "
-                   f"{RADIUS_RANGE[0]:g}-{RADIUS_RANGE[1]:g} times the configured "
-                   f"{rig.target_radius_mm:.0f} mm: check target_radius_mm")
-    return out

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import math
 from pathlib import Path
 from typing import Any
 
@@ -18,11 +19,17 @@ def test_position_has_the_contract_shape_and_follows_the_target(sim_client: Test
     assert set(body) >= CONTRACT_KEYS
     assert body["sensors"] == {"left": "ok", "right": "ok"}
     assert body["estimator"] == "best"
-    # The still target stands at (470, 500); the tracker must put it within a target
-    # radius or so (50 mm), far inside the 1 m frame.
-    assert abs(body["x_mm"] - 470.0) < 60.0, body
-    assert abs(body["y_mm"] - 500.0) < 60.0, body
+    # The still target stands at (470, 500). The first positions come before the rig
+    # learner has seen the scene (the simulator's physics read long, which the header does
+    # not say): they may be off, but never by more than twice the sigma they report.
     assert body["sigma_mm"] is not None and body["sigma_mm"] > 0
+    error = math.hypot(body["x_mm"] - 470.0, body["y_mm"] - 500.0)
+    assert error <= 2.0 * body["sigma_mm"], body
+    # Once it has learned (a few seconds), within a target radius or so (50 mm).
+    settled = wait_for(sim_client, lambda b: b["valid"] and b["seq"] >= 100, "/api/position",
+                       timeout_s=30.0)
+    assert abs(settled["x_mm"] - 470.0) < 60.0, settled
+    assert abs(settled["y_mm"] - 500.0) < 60.0, settled
     later = sim_client.get("/api/position").json()
     assert later["seq"] >= body["seq"]
 
