@@ -198,7 +198,8 @@ const live = new Live("/ws", { onHello, onFrame: draw, onLink, onMessage,
   maxHz: Number(new URLSearchParams(location.search).get("max_hz")) || null });
 setInterval(() => {
   const s = live.stats();
-  const server = latest && typeof latest.server_latency_ms === "number"
+  // only while frames arrive: a stale or lost link has no current latency to show
+  const server = link.state === "live" && latest && typeof latest.server_latency_ms === "number"
     ? latest.server_latency_ms : null;
   $("fps").textContent = `${s.drawnPerS.toFixed(1)} fps`;
   $("fps").title = `frames this page drew per second (measured here); ${s.skipped} frames `

@@ -78,6 +78,10 @@ def test_a_frozen_or_dead_server_greys_the_page_at_once_and_a_restart_is_found(
         page.wait_for_function("document.body.dataset.link === 'live'", timeout=10000)
         _goes_grey(page, server.stop, "down", "Connection to the tracker lost",
                    artifacts_dir / "dashboard-disconnected.png")  # the socket closes
+        # no frames, no latency: the last figure is not shown as if it were current
+        page.wait_for_function(
+            "document.getElementById('latency').textContent === 'server latency – ms'",
+            timeout=1500)
         # down for a while: the retries back off, but never beyond a few seconds
         page.wait_for_timeout(8000)
         server.start()
