@@ -9,29 +9,41 @@ from typing import Any
 from fastapi.testclient import TestClient
 from svc_helpers import FAST_BACKOFF, both_ok, make_settings, static_rig, wait_for
 
+from app.service.sources import sim_rig
 from app.web.main import create_app
+from drivers.sim.scene import Scene
 
 CONTRACT_KEYS = {"t", "seq", "valid", "x_mm", "y_mm", "sigma_mm", "estimator", "sensors"}
 
 
-def test_position_has_the_contract_shape_and_follows_the_target(sim_client: TestClient) -> None:
-    body = wait_for(sim_client, lambda b: b["valid"], "/api/position")
-    assert set(body) >= CONTRACT_KEYS
-    assert body["sensors"] == {"left": "ok", "right": "ok"}
-    assert body["estimator"] == "best"
-    # The still target stands at (470, 500). The first positions come before the rig
-    # learner has seen the scene (the simulator's physics read long, which the header does
-    # not say): they may be off, but never by more than twice the sigma they report.
-    assert body["sigma_mm"] is not None and body["sigma_mm"] > 0
-    error = math.hypot(body["x_mm"] - 470.0, body["y_mm"] - 500.0)
-    assert error <= 2.0 * body["sigma_mm"], body
-    # Once it has learned (a few seconds), within a target radius or so (50 mm).
-    settled = wait_for(sim_client, lambda b: b["valid"] and b["seq"] >= 100, "/api/position",
-                       timeout_s=30.0)
-    assert abs(settled["x_mm"] - 470.0) < 60.0, settled
-    assert abs(settled["y_mm"] - 500.0) < 60.0, settled
-    later = sim_client.get("/api/position").json()
-    assert later["seq"] >= body["seq"]
+def test_position_has_the_contract_shape_and_follows_the_target(tmp_path: Path,
+                                                                firmware: Any) -> None:
+    # The API's contract on the physics the configured rig describes (the simulator's
+    # ``ideal``): how far off `best` is on the fitted physics, whose readings run long
+    # in ways the header does not say, is measured by tools/accuracy_targets.py and
+    # stated in the README's Accuracy section, not hidden in this test's bound.
+    settings = make_settings(tmp_path)
+    rig = sim_rig(settings, firmware,
+                  scene=Scene.paper_rig(target_xy_mm=(470.0, 500.0), physics="ideal"))
+    app = create_app(settings, "sim", sources=lambda: rig.sources, backoff=FAST_BACKOFF)
+    with TestClient(app) as client:
+        wait_for(client, both_ok)
+        body = wait_for(client, lambda b: b["valid"], "/api/position")
+        assert set(body) >= CONTRACT_KEYS
+        assert body["sensors"] == {"left": "ok", "right": "ok"}
+        assert body["estimator"] == "best"
+        # The still target stands at (470, 500): the first position, before the rig
+        # learner has seen the scene, is off by at most twice the sigma it reports ...
+        assert body["sigma_mm"] is not None and body["sigma_mm"] > 0
+        error = math.hypot(body["x_mm"] - 470.0, body["y_mm"] - 500.0)
+        assert error <= 2.0 * body["sigma_mm"], body
+        # ... and a few seconds later within a target radius or so (50 mm).
+        settled = wait_for(client, lambda b: b["valid"] and b["seq"] >= 100,
+                           "/api/position", timeout_s=30.0)
+        assert abs(settled["x_mm"] - 470.0) < 60.0, settled
+        assert abs(settled["y_mm"] - 500.0) < 60.0, settled
+        later = client.get("/api/position").json()
+        assert later["seq"] >= settled["seq"]
 
 
 def test_position_without_target_has_null_coordinates(tmp_path: Path, firmware: Any) -> None:
