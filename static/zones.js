@@ -75,13 +75,15 @@ export class ZoneEditor {
   }
 
   adopt(body) {
+    // the broadcast of this page's own save reloads the same list: keep "saved N zones"
+    const echo = body.saved_at && body.saved_at === this.ownSaveAt;
     this.draft = body.zones.map(editable);
     for (const z of body.zones) this.live.set(z.id, z);
     this.dirty = false;
     this.selected = null;
     this.onZones(body.zones);
     const when = body.saved_at ? ` (saved ${new Date(body.saved_at * 1000).toLocaleString()})` : "";
-    this.status(`${body.zones.length} zone${body.zones.length === 1 ? "" : "s"}, from the ${
+    if (!echo) this.status(`${body.zones.length} zone${body.zones.length === 1 ? "" : "s"}, from the ${
       { config: "config file", saved: "dashboard", api: "dashboard" }[body.source]}${when}`);
     this.render();
   }
@@ -107,6 +109,7 @@ export class ZoneEditor {
         + "zones are unchanged", true);
       return;
     }
+    this.ownSaveAt = body.saved_at;
     this.adopt(body);
     const time = new Date((body.saved_at || Date.now() / 1000) * 1000).toLocaleTimeString();
     this.status(`saved ${body.zones.length} zone${body.zones.length === 1 ? "" : "s"} on the `
