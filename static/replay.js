@@ -43,8 +43,7 @@ export class ReplayView {
 
   start(visible) {
     this.visible = visible;
-    this.panel.hidden = false;
-    this.poll();
+    this.poll(); // the panel shows with the first state: never blank
   }
 
   async poll() {
@@ -58,6 +57,7 @@ export class ReplayView {
 
   show(state) {
     this.state = state;
+    this.panel.hidden = false;
     this.file.textContent = state.file;
     this.play.textContent = state.paused ? "Play" : state.ended ? "Play again" : "Pause";
     this.bar.max = String(state.duration_s);
