@@ -60,6 +60,7 @@ from numpy.typing import NDArray
 from tracking.adjustment import RigAdjustment, SensorAdjustment
 from tracking.background import BackgroundModel
 from tracking.best import OUTLIER, UNUSED, USED, BestEstimator, FitEvidence
+from tracking.frame_reservoir import FrameReservoir
 from tracking.frames import ZoneFrame
 from tracking.geometry import FOV_DEG, Rig, grid_size
 from tracking.layout import ADVICE, UPRIGHT, ZoneLayout
@@ -161,6 +162,36 @@ class LearnerConfig:
     near_factor: float = 1.5
     """A background return nearer than this many baselines is a near surface (the floor,
     the frame's boards), not a far wall."""
+    batch_refine: bool = True
+    """Take the continuous parameters from batch refinements over stored frames
+    (:meth:`RigLearner._refine`) instead of the online steps. The online steps mix
+    linearisations made at different rig values and forget the spots the target left;
+    on the paper's fitted rig they stopped 25 mm off where a batch over the same frames
+    comes within 7 mm (README Accuracy)."""
+    refine_capacity: int = 64
+    """Frame pairs the refinement keeps (:class:`tracking.frame_reservoir.FrameReservoir`),
+    spread over the places the target has been ..."""
+    refine_per_place: int = 16
+    """... at most this many per 120 mm cell (the newest)."""
+    refine_min_frames: int = 8
+    """Stored frames before the first refinement ..."""
+    refine_min_spread_mm: float = 250.0
+    """... and how far apart the places they were seen at must lie: at one spot a range
+    excess that differs between the sensors trades against their yaws, the refinement
+    would follow noise along that valley. Until then the online steps (near the prior)
+    stand."""
+    refine_every: int = 12
+    """New stored frames that start another refinement (sooner when the target reaches a
+    place not seen before; twice as rarely per quiet refinement, down to an eighth)."""
+    refine_iterations: int = 2
+    """Gauss-Newton iterations per refinement, each refitting every stored frame."""
+    refine_fits_per_frame: int = 2
+    """Stored frames refitted per frame pair: a refinement spreads over a few seconds
+    instead of holding the processor while the sensors' reading threads wait."""
+    refine_frame_weight: float = 0.5
+    refine_sigma_bias: bool = True
+    """Weight of one stored frame in the refinement's solution (the covariance keeps
+    :attr:`frame_weight`: frames at one spot share their model errors)."""
 
 
 @dataclass(frozen=True)
@@ -370,7 +401,7 @@ class RigLearner:
         self._min_zones = cfg.min_zones_4x4 if self.rig.resolution == 16 else cfg.min_zones
         self._caps = np.array([*(cfg.max_step[:_K] * s), cfg.max_step[_K], 1.0])
         self._lo = np.array([*(tuple(b[0] for b in cfg.bounds[:_K]) * s), cfg.bounds[_K][0],
-                             -1.0])
+                             0.0])
         self._hi = np.array([*(tuple(b[1] for b in cfg.bounds[:_K]) * s), cfg.bounds[_K][1],
                              8.0])
         self._resolution = np.array([*((0.5, 0.25, 0.2) * s), 0.01, 0.05])
@@ -388,6 +419,15 @@ class RigLearner:
         self._cols_ratio: list[float | None] = [None] * s
         self._cols_assumed = [False] * s
         """Columns reversed on the floor test's word alone, until the column test checks."""
+        self._reservoir = FrameReservoir(capacity=cfg.refine_capacity,
+                                         per_cell=cfg.refine_per_place)
+        self._refine_job: Iterator[None] | None = None
+        self._refine_since = 0
+        self._refine_quiet = 0
+        self._refined = False
+        self._new_place = False
+        self._refine_active = False
+        """The batch refinement has taken over from the online steps."""
         self._learned = self._snapshot()
 
     # --- the pipeline's interface ------------------------------------------------------
@@ -412,6 +452,15 @@ class RigLearner:
                     break
             estimator.last_fit = None
             return self._boot_done or changed
+        if self._refine_job is not None:
+            self._refined = False
+            for _ in range(self.config.refine_fits_per_frame):
+                if next(self._refine_job, "end") == "end":
+                    self._refine_job = None
+                    break
+            if self._refined:
+                self._learned = self._snapshot()
+                changed = True
         ev = estimator.last_fit
         # Once the steps stop moving anything, look at frames less often (down to one in
         # 8 * min_interval_s): the rig does not change, the learner's cost should fade.
@@ -425,6 +474,11 @@ class RigLearner:
             return changed
         self._last_t = t_s
         self._frames += 1
+        if self.learn_continuous and self.config.batch_refine:
+            # Raw frames do not depend on what is believed about the rig: kept from the
+            # first, the spots seen while the discrete questions were open count too.
+            self._new_place |= self._reservoir.add(frames, ev.x_mm, ev.y_mm)
+            self._refine_since += 1
         changed |= self._silhouette(estimator, ev, frames)
         if not all(self._cols_done) and len(self._col_samples) < self.config.mirror_max_samples \
                 and t_s - self._col_last_t >= self.config.mirror_interval_s \
@@ -440,6 +494,8 @@ class RigLearner:
         if self.learn_continuous and self._bootstrapped and not changed \
                 and min(self._zone_counts(estimator, ev)) >= self._min_zones:
             changed |= self._bundle(estimator, ev)
+            if self.config.batch_refine:
+                self._schedule_refinement(estimator, background)
         if changed:
             self._learned = self._snapshot()
         return changed
@@ -797,24 +853,14 @@ class RigLearner:
         eliminated); every ``batch_frames`` frames take a step."""
         n = ev.n
         s = len(self._ids)
-        p = self._p
         jt = self.parameter_jacobian(estimator, ev)
-        # One weighted Gram matrix of [J_position, J_parameters, r] gives everything.
-        basis = np.column_stack([ev.jacobian.T, jt, ev.residual])
-        gram = (basis * ev.weight[:, None]).T @ basis
-        (a00, a01), (_a10, a11) = gram[:2, :2].tolist()
-        a00 += 1e-9
-        a11 += 1e-9
-        det = a00 * a11 - a01 * a01
-        a_inv = np.array([[a11, -a01], [-a01, a00]]) / det  # 2 x 2 by hand
-        b = gram[:2, 2:2 + p]
-        a_inv_b = a_inv @ b
+        gram, a_inv_b, h, g = self._reduced(ev, jt)
         # How the fitted position moves with the parameters: dp = -A^-1 B dtheta, so the
         # parameters' uncertainty puts this covariance on the position (honest sigma).
         self._position_cov = a_inv_b @ self._theta_cov @ a_inv_b.T
         fw = self.config.frame_weight
-        self._hb += (gram[2:2 + p, 2:2 + p] - b.T @ a_inv_b) * fw
-        self._gb += (gram[2:2 + p, -1] - a_inv_b.T @ gram[:2, -1]) * fw
+        self._hb += h * fw
+        self._gb += g * fw
         if self._batch % 2 == 0:  # every other frame: the words need no more
             self._convention_evidence(gram, s)
         if self._batch % 2 == 1:  # the noise scale: every other frame is plenty
@@ -830,11 +876,119 @@ class RigLearner:
             return False
         return self._step()
 
-    def parameter_jacobian(self, estimator: BestEstimator, ev: FitEvidence) -> FloatArray:
+    def _reduced(self, ev: FitEvidence, jt: FloatArray
+                 ) -> tuple[FloatArray, FloatArray, FloatArray, FloatArray]:
+        """One frame's Gram matrix of ``[J_position, J_parameters, r]`` (weighted), and
+        with the position eliminated (Schur complement): ``A^-1 B``, the parameters'
+        normal matrix and gradient."""
+        p = self._p
+        basis = np.column_stack([ev.jacobian.T, jt, ev.residual])
+        gram = (basis * ev.weight[:, None]).T @ basis
+        (a00, a01), (_a10, a11) = gram[:2, :2].tolist()
+        a00 += 1e-9
+        a11 += 1e-9
+        det = a00 * a11 - a01 * a01
+        a_inv = np.array([[a11, -a01], [-a01, a00]]) / det  # 2 x 2 by hand
+        b = gram[:2, 2:2 + p]
+        a_inv_b = a_inv @ b
+        h = gram[2:2 + p, 2:2 + p] - b.T @ a_inv_b
+        g = gram[2:2 + p, -1] - a_inv_b.T @ gram[:2, -1]
+        return gram, a_inv_b, h, g
+
+    # --- continuous: batch refinement over stored frames ---------------------------------
+    def _schedule_refinement(self, estimator: BestEstimator, background: BackgroundModel
+                             ) -> None:
+        """Start a refinement when the stored frames hold enough that is new: a place
+        not seen before, or ``refine_every`` frames (fewer as the refinements go quiet)."""
+        cfg = self.config
+        due = cfg.refine_every * 2 ** min(self._refine_quiet, 3)
+        if self._refine_job is None and len(self._reservoir) >= cfg.refine_min_frames \
+                and self._reservoir.spread_mm >= cfg.refine_min_spread_mm \
+                and (self._new_place or self._refine_since >= due):
+            self._refine_since = 0
+            self._new_place = False
+            self._refine_job = self._refine(estimator, background)
+
+    def _estimator_for(self, theta: FloatArray, estimator: BestEstimator) -> BestEstimator:
+        """An estimator with the continuous parameters ``theta`` (exactly: no yaw
+        resolution) and the current layouts, rolls and noise."""
+        sensors = {}
+        for j, sid in enumerate(self._ids):
+            th = theta[_K * j:_K * j + _K]
+            sensors[sid] = LearnedSensor(
+                layout=ZoneLayout(self._rows_reversed[j], self._cols_reversed[j]),
+                roll_deg=self._roll[j], excess_mm=float(th[_EXCESS]),
+                yaw_offset_deg=float(th[_YAW]), pitch_deg=float(th[_PITCH]),
+                noise_factor=self._noise[j])
+        learned = LearnedRig(sensors, float(theta[_MIX]), sigma_bias=float(theta[_BIAS]))
+        rig, adjustment = learned.apply(self.rig)
+        return BestEstimator(rig, estimator.config, adjustment)
+
+    def _refine(self, estimator: BestEstimator, background: BackgroundModel
+                ) -> Iterator[None]:
+        """Batch Gauss-Newton over the stored frames: each iteration refits every frame
+        at the current parameters (the positions re-fitted, then eliminated) and solves
+        for the parameters against the prior. Unlike the online steps, every frame is
+        linearised where the parameters now stand and no spot is forgotten, so spots in
+        different directions separate a sensor's range excess from its yaw."""
+        cfg = self.config
+        stored = list(self._reservoir)
+        theta = self._theta.copy()
+        h = np.zeros((self._p, self._p))
+        for _ in range(cfg.refine_iterations):
+            est = self._estimator_for(theta, estimator)
+            h = np.zeros((self._p, self._p))
+            g = np.zeros(self._p)
+            used = 0
+            for frames in stored:
+                raw = est.estimate_raw(frames, background)
+                ev = est.last_fit
+                if raw.valid and ev is not None \
+                        and min(self._zone_counts(est, ev)) >= self._min_zones:
+                    _gram, _aib, hk, gk = self._reduced(ev, self.parameter_jacobian(
+                        est, ev, theta))
+                    h += hk
+                    g += gk
+                    used += 1
+                yield
+            if used < cfg.refine_min_frames:
+                return
+            w = cfg.refine_frame_weight
+            # The convention mix and the sigma bias stay with the online steps: over a
+            # few dozen frames the bias trades against the excess (weak returns are the
+            # target's edges), where the online steps' memory of every frame holds it.
+            free = np.delete(np.arange(self._p), [self._p + _MIX] if cfg.refine_sigma_bias
+                             else [self._p + _MIX, self._p + _BIAS])
+            a = (self._prior_info + w * h)[np.ix_(free, free)]
+            fixed = np.setdiff1d(np.arange(self._p), free)
+            rhs = (w * (h @ theta - g) - (self._prior_info + w * h)[:, fixed] @ theta[fixed]
+                   )[free]
+            try:
+                solved = np.linalg.solve(a, rhs)
+            except np.linalg.LinAlgError:
+                return
+            target = theta.copy()
+            target[free] = solved
+            step = np.clip(target - theta, -self._caps, self._caps)
+            theta = np.clip(theta + step, self._lo, self._hi)
+        moved = bool((np.abs(theta - self._theta) > self._resolution).any())
+        self._refine_quiet = 0 if moved else self._refine_quiet + 1
+        self._quiet_steps = self._refine_quiet
+        self._theta = theta
+        self._info = self._prior_info + cfg.frame_weight * h
+        self._hb[:] = 0.0
+        self._gb[:] = 0.0
+        self._batch = 0
+        self._refined = True
+        self._refine_active = True
+
+    def parameter_jacobian(self, estimator: BestEstimator, ev: FitEvidence,
+                           theta: FloatArray | None = None) -> FloatArray:
         """Derivatives of the fit's normalised residuals by the continuous parameters at
         the fitted position, shape (M, P): a yaw turns the target about the sensor, so
         ``d r / d yaw = -J . t`` with ``t`` the tangential vector (per radian); the excess
-        shifts every target reading, pitch and convention mix scale them."""
+        shifts every target reading, pitch and convention mix scale them. ``theta``: the
+        parameters the estimator was built with (default: the applied ones)."""
         z = self.rig.resolution
         rows = ev.zones
         n = ev.n
@@ -852,11 +1006,14 @@ class RigLearner:
         zr = rows[:n]
         inv_sig = 1.0 / ev.sigma_mm
         d = ev.reading_mm
-        pitch = self._pitch_rad[ts]
+        at = self._applied if theta is None else theta
+        pitch_rad = self._pitch_rad if theta is None \
+            else np.radians(theta[_PITCH:_K * len(self._ids):_K])
+        pitch = pitch_rad[ts]
         tan_el = estimator.zone_tan_elevation[zr]
         s_pitch = np.cos(pitch) - tan_el * np.sin(pitch)
         q1 = estimator.zone_convention[zr] - 1.0
-        mix = 1.0 + self._applied[_MIX] * q1
+        mix = 1.0 + at[_MIX] * q1
         jt[target, _K * ts + _EXCESS] = -inv_sig
         jt[target, _K * ts + _PITCH] = d * mix * (-np.sin(pitch) - tan_el * np.cos(pitch)) \
             * (_DEG * inv_sig)
@@ -889,13 +1046,18 @@ class RigLearner:
         # the information before it is centred on the estimate: minimise
         # (t - t_old)' I (t - t_old) / 2 + g' (t - a) + (t - a)' H (t - a) / 2.
         a = self._applied
+        before = self._applied.copy()
+        estimate_before = self._theta.copy()
         try:
             target = np.linalg.solve(h, self._info @ self._theta + self._hb @ a - self._gb)
         except np.linalg.LinAlgError:
             target = self._theta.copy()
         delta = np.clip(target - self._theta, -self._caps, self._caps)
-        before = self._applied.copy()
-        estimate_before = self._theta.copy()
+        if cfg.batch_refine and self._refine_active:
+            owned = np.ones(self._p, bool)
+            owned[_MIX] = False  # the convention stays with the online steps
+            owned[_BIAS] = not cfg.refine_sigma_bias
+            delta[owned] = 0.0  # the refinements own the rest
         self._theta = np.clip(self._theta + delta, self._lo, self._hi)
         self._info = self._prior_info + cfg.forget * (h - self._prior_info)
         self._hb[:] = 0.0
@@ -916,8 +1078,9 @@ class RigLearner:
         # linearised where the estimator really stands); only yaw changes cost a rebuild,
         # and those come in steps of the yaw resolution.
         moved = bool((self._applied != before).any()) or noise_changed
-        settling = bool((np.abs(self._theta - estimate_before) > self._resolution).any())
-        self._quiet_steps = 0 if settling else self._quiet_steps + 1
+        if not (cfg.batch_refine and self._refine_active):  # (else refinements count)
+            settling = bool((np.abs(self._theta - estimate_before) > self._resolution).any())
+            self._quiet_steps = 0 if settling else self._quiet_steps + 1
         return moved
 
     def _decide_convention(self) -> None:
@@ -944,6 +1107,8 @@ class RigLearner:
         """A discrete change of sensor ``j`` makes what was learned under the old one
         meaningless (the other sensor's values compensated for it too): start over."""
         self._quiet_steps = 0
+        self._refine_job = None  # linearised under the old layout: worthless now
+        self._refine_quiet = 0
         self._applied_yaw = [0.0] * len(self._ids)
         self._theta[:] = 0.0
         self._applied = np.zeros(self._p)
