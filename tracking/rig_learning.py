@@ -168,6 +168,10 @@ class LearnerConfig:
     linearisations made at different rig values and forget the spots the target left;
     on the paper's fitted rig they stopped 25 mm off where a batch over the same frames
     comes within 7 mm (README Accuracy)."""
+    refine_at_4x4: bool = False
+    """At 4x4 a zone or two per row sees the target: over a few dozen frames the range
+    excess trades against the pitch there, and the refinement made the learned excess
+    and the positions worse (a test shows it); the online steps keep it."""
     refine_capacity: int = 64
     """Frame pairs the refinement keeps (:class:`tracking.frame_reservoir.FrameReservoir`),
     spread over the places the target has been ..."""
@@ -183,13 +187,17 @@ class LearnerConfig:
     refine_every: int = 12
     """New stored frames that start another refinement (sooner when the target reaches a
     place not seen before; twice as rarely per quiet refinement, down to an eighth)."""
-    refine_iterations: int = 2
-    """Gauss-Newton iterations per refinement, each refitting every stored frame."""
+    refine_evaluations: int = 4
+    """Parameter sets scored per refinement (the current one, then Gauss-Newton steps,
+    halved when uphill), each refitting every stored frame."""
     refine_fits_per_frame: int = 2
     """Stored frames refitted per frame pair: a refinement spreads over a few seconds
     instead of holding the processor while the sensors' reading threads wait."""
     refine_frame_weight: float = 0.5
-    refine_sigma_bias: bool = True
+    refine_sigma_bias_sd: float = 0.5
+    """The refinement moves the sigma bias from the online steps' value only this far
+    (prior sd): over a few dozen frames it trades against the range excess (weak returns
+    are the target's edges, where the zone model is least exact)."""
     """Weight of one stored frame in the refinement's solution (the covariance keeps
     :attr:`frame_weight`: frames at one spot share their model errors)."""
 
@@ -401,7 +409,7 @@ class RigLearner:
         self._min_zones = cfg.min_zones_4x4 if self.rig.resolution == 16 else cfg.min_zones
         self._caps = np.array([*(cfg.max_step[:_K] * s), cfg.max_step[_K], 1.0])
         self._lo = np.array([*(tuple(b[0] for b in cfg.bounds[:_K]) * s), cfg.bounds[_K][0],
-                             0.0])
+                             -1.0])
         self._hi = np.array([*(tuple(b[1] for b in cfg.bounds[:_K]) * s), cfg.bounds[_K][1],
                              8.0])
         self._resolution = np.array([*((0.5, 0.25, 0.2) * s), 0.01, 0.05])
@@ -428,6 +436,7 @@ class RigLearner:
         self._new_place = False
         self._refine_active = False
         """The batch refinement has taken over from the online steps."""
+        self._refining = cfg.batch_refine and (self.rig.resolution != 16 or cfg.refine_at_4x4)
         self._learned = self._snapshot()
 
     # --- the pipeline's interface ------------------------------------------------------
@@ -474,7 +483,7 @@ class RigLearner:
             return changed
         self._last_t = t_s
         self._frames += 1
-        if self.learn_continuous and self.config.batch_refine:
+        if self.learn_continuous and self._refining:
             # Raw frames do not depend on what is believed about the rig: kept from the
             # first, the spots seen while the discrete questions were open count too.
             self._new_place |= self._reservoir.add(frames, ev.x_mm, ev.y_mm)
@@ -494,7 +503,7 @@ class RigLearner:
         if self.learn_continuous and self._bootstrapped and not changed \
                 and min(self._zone_counts(estimator, ev)) >= self._min_zones:
             changed |= self._bundle(estimator, ev)
-            if self.config.batch_refine:
+            if self._refining:
                 self._schedule_refinement(estimator, background)
         if changed:
             self._learned = self._snapshot()
@@ -926,19 +935,35 @@ class RigLearner:
 
     def _refine(self, estimator: BestEstimator, background: BackgroundModel
                 ) -> Iterator[None]:
-        """Batch Gauss-Newton over the stored frames: each iteration refits every frame
-        at the current parameters (the positions re-fitted, then eliminated) and solves
-        for the parameters against the prior. Unlike the online steps, every frame is
-        linearised where the parameters now stand and no spot is forgotten, so spots in
-        different directions separate a sensor's range excess from its yaw."""
+        """Batch Gauss-Newton over the stored frames, with backtracking: each evaluation
+        refits every frame at the parameters tried (the positions re-fitted, then
+        eliminated) and scores them by the fits' robust loss plus the prior. A step that
+        does not lower that score is halved and tried again: near the valley where a
+        sensor's excess trades against its yaw the linearisation can point uphill.
+        Unlike the online steps, every frame is linearised where the parameters now stand
+        and no spot is forgotten, so spots in different directions separate the two."""
         cfg = self.config
         stored = list(self._reservoir)
+        w = cfg.refine_frame_weight
+        cap = estimator.config.tukey_c
+        # The convention mix stays with the online steps (its words come from them).
+        free = np.delete(np.arange(self._p), [self._p + _MIX])
+        fixed = np.setdiff1d(np.arange(self._p), free)
         theta = self._theta.copy()
-        h = np.zeros((self._p, self._p))
-        for _ in range(cfg.refine_iterations):
+        # The prior: the header's values, but the sigma bias around the online steps'.
+        centre = np.zeros(self._p)
+        centre[_BIAS] = theta[_BIAS]
+        prior = self._prior_info.copy()
+        prior[_BIAS, :] = 0.0
+        prior[:, _BIAS] = 0.0
+        prior[_BIAS, _BIAS] = cfg.refine_sigma_bias_sd ** -2
+        best: tuple[float, FloatArray, FloatArray] | None = None
+        step = np.zeros(self._p)
+        for _ in range(cfg.refine_evaluations):
             est = self._estimator_for(theta, estimator)
             h = np.zeros((self._p, self._p))
             g = np.zeros(self._p)
+            loss = 0.0
             used = 0
             for frames in stored:
                 raw = est.estimate_raw(frames, background)
@@ -949,28 +974,34 @@ class RigLearner:
                         est, ev, theta))
                     h += hk
                     g += gk
+                    r = np.minimum(np.abs(ev.residual) / cap, 1.0)
+                    loss += float(np.sum(1.0 - (1.0 - r * r) ** 3)) * cap * cap / 6.0
                     used += 1
+                else:  # a frame the parameters lose costs as much as a poor fit
+                    loss += 10.0 * cap * cap / 6.0
                 yield
             if used < cfg.refine_min_frames:
                 return
-            w = cfg.refine_frame_weight
-            # The convention mix and the sigma bias stay with the online steps: over a
-            # few dozen frames the bias trades against the excess (weak returns are the
-            # target's edges), where the online steps' memory of every frame holds it.
-            free = np.delete(np.arange(self._p), [self._p + _MIX] if cfg.refine_sigma_bias
-                             else [self._p + _MIX, self._p + _BIAS])
-            a = (self._prior_info + w * h)[np.ix_(free, free)]
-            fixed = np.setdiff1d(np.arange(self._p), free)
-            rhs = (w * (h @ theta - g) - (self._prior_info + w * h)[:, fixed] @ theta[fixed]
-                   )[free]
+            score = w * loss + 0.5 * float((theta - centre) @ prior @ (theta - centre))
+            if best is not None and score >= best[0]:
+                step *= 0.5  # uphill: back to the best, half as far
+                theta = np.clip(best[1] + step, self._lo, self._hi)
+                continue
+            best = (score, theta.copy(), h)
+            a = (prior + w * h)[np.ix_(free, free)]
+            rhs = (w * (h @ theta - g) + prior @ centre - (prior + w * h)[:, fixed]
+                   @ theta[fixed])[free]
             try:
                 solved = np.linalg.solve(a, rhs)
             except np.linalg.LinAlgError:
-                return
+                break
             target = theta.copy()
             target[free] = solved
             step = np.clip(target - theta, -self._caps, self._caps)
             theta = np.clip(theta + step, self._lo, self._hi)
+        if best is None:
+            return
+        _score, theta, h = best
         moved = bool((np.abs(theta - self._theta) > self._resolution).any())
         self._refine_quiet = 0 if moved else self._refine_quiet + 1
         self._quiet_steps = self._refine_quiet
@@ -1053,11 +1084,8 @@ class RigLearner:
         except np.linalg.LinAlgError:
             target = self._theta.copy()
         delta = np.clip(target - self._theta, -self._caps, self._caps)
-        if cfg.batch_refine and self._refine_active:
-            owned = np.ones(self._p, bool)
-            owned[_MIX] = False  # the convention stays with the online steps
-            owned[_BIAS] = not cfg.refine_sigma_bias
-            delta[owned] = 0.0  # the refinements own the rest
+        if self._refine_active:
+            delta[:_MIX] = 0.0  # the refinements own the per-sensor values
         self._theta = np.clip(self._theta + delta, self._lo, self._hi)
         self._info = self._prior_info + cfg.forget * (h - self._prior_info)
         self._hb[:] = 0.0
@@ -1078,7 +1106,7 @@ class RigLearner:
         # linearised where the estimator really stands); only yaw changes cost a rebuild,
         # and those come in steps of the yaw resolution.
         moved = bool((self._applied != before).any()) or noise_changed
-        if not (cfg.batch_refine and self._refine_active):  # (else refinements count)
+        if not self._refine_active:  # (else the refinements count the quiet ones)
             settling = bool((np.abs(self._theta - estimate_before) > self._resolution).any())
             self._quiet_steps = 0 if settling else self._quiet_steps + 1
         return moved
