@@ -49,6 +49,7 @@ background model, exactly what runs on a real Pi.
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Iterator, Mapping
 from dataclasses import dataclass, field, replace
@@ -364,16 +365,9 @@ class RigLearner:
         self._ids = tuple(p.id for p in self.rig.sensors)
         s = len(self._ids)
         self._p = _K * s + 2  # ... then the convention mix and the sigma bias
-        prior = np.zeros((self._p, self._p))
-        for j in range(s):
-            prior[_K * j + _YAW, _K * j + _YAW] = cfg.prior_sigma[0] ** 2
-            prior[_K * j + _PITCH, _K * j + _PITCH] = cfg.prior_sigma[1] ** 2
-            for i in range(s):  # shared plus per-sensor part of the excess
-                prior[_K * j, _K * i] = cfg.prior_excess_mm**2 + (
-                    cfg.prior_excess_difference_mm**2 / 2.0 if i == j else 0.0)
-        prior[-2, -2] = cfg.prior_sigma[2] ** 2
-        prior[-1, -1] = cfg.prior_sigma_bias**2
-        self._prior_info = np.linalg.inv(prior)
+        self._prior_info = self._prior(cfg.prior_excess_difference_mm, cfg.prior_sigma_bias)
+        self._refine_prior = self._prior(cfg.prior_excess_difference_mm,
+                                         cfg.refine_sigma_bias_sd)
         self._theta = np.zeros(self._p)
         self._info = self._prior_info.copy()
         self._hb = np.zeros((self._p, self._p))
@@ -421,7 +415,7 @@ class RigLearner:
         self._rss = np.zeros(2)  # convention ends: mix 0 and mix 1, residual sums
         self._findings: dict[str, str] = {}
         self._position_cov: FloatArray | None = None
-        self._theta_cov = np.linalg.inv(self._prior_info)
+        self._theta_cov: FloatArray = np.linalg.inv(self._prior_info).astype(np.float64)
         self._rows_evidence: list[tuple[str, str] | None] = [None] * s
         self._rows_open = [False] * s
         self._cols_ratio: list[float | None] = [None] * s
@@ -438,6 +432,21 @@ class RigLearner:
         """The batch refinement has taken over from the online steps."""
         self._refining = cfg.batch_refine and (self.rig.resolution != 16 or cfg.refine_at_4x4)
         self._learned = self._snapshot()
+
+    def _prior(self, excess_difference_mm: float, sigma_bias_sd: float) -> FloatArray:
+        """The prior's information matrix around the header's values."""
+        cfg = self.config
+        s = len(self._ids)
+        prior = np.zeros((self._p, self._p))
+        for j in range(s):
+            prior[_K * j + _YAW, _K * j + _YAW] = cfg.prior_sigma[0] ** 2
+            prior[_K * j + _PITCH, _K * j + _PITCH] = cfg.prior_sigma[1] ** 2
+            for i in range(s):  # shared plus per-sensor part of the excess
+                prior[_K * j, _K * i] = cfg.prior_excess_mm**2 + (
+                    excess_difference_mm**2 / 2.0 if i == j else 0.0)
+        prior[-2, -2] = cfg.prior_sigma[2] ** 2
+        prior[-1, -1] = sigma_bias_sd**2
+        return np.linalg.inv(prior).astype(np.float64)
 
     # --- the pipeline's interface ------------------------------------------------------
     @property
@@ -944,6 +953,9 @@ class RigLearner:
         and no spot is forgotten, so spots in different directions separate the two."""
         cfg = self.config
         stored = list(self._reservoir)
+        # The empty scene as it is now: the online model keeps learning while the job
+        # runs, and scores of parameter sets must compare the same fits.
+        background = copy.deepcopy(background)
         w = cfg.refine_frame_weight
         cap = estimator.config.tukey_c
         # The convention mix stays with the online steps (its words come from them).
@@ -953,10 +965,7 @@ class RigLearner:
         # The prior: the header's values, but the sigma bias around the online steps'.
         centre = np.zeros(self._p)
         centre[_BIAS] = theta[_BIAS]
-        prior = self._prior_info.copy()
-        prior[_BIAS, :] = 0.0
-        prior[:, _BIAS] = 0.0
-        prior[_BIAS, _BIAS] = cfg.refine_sigma_bias_sd ** -2
+        prior = self._refine_prior
         best: tuple[float, FloatArray, FloatArray] | None = None
         step = np.zeros(self._p)
         for _ in range(cfg.refine_evaluations):
@@ -1148,7 +1157,7 @@ class RigLearner:
 
     def _snapshot(self) -> LearnedRig:
         try:
-            cov = np.linalg.inv(self._info)
+            cov = np.linalg.inv(self._info).astype(np.float64)
         except np.linalg.LinAlgError:
             cov = np.full((self._p, self._p), np.inf)
         self._theta_cov = cov * self.config.uncertainty_inflation**2
