@@ -60,7 +60,7 @@ from numpy.typing import NDArray
 
 from tracking.adjustment import RigAdjustment, SensorAdjustment
 from tracking.background import BackgroundModel
-from tracking.best import OUTLIER, UNUSED, USED, BestEstimator, FitEvidence
+from tracking.best import OUTLIER, USED, BestEstimator, FitEvidence
 from tracking.frame_reservoir import FrameReservoir
 from tracking.frames import ZoneFrame
 from tracking.geometry import FOV_DEG, Rig, grid_size
@@ -155,6 +155,9 @@ class LearnerConfig:
     fits): a sensor still undecided then keeps the header's columns."""
     """A sensor's column test gives up (keeping the header's columns) after this many
     informative frames without a clear answer."""
+    silhouette_interval_s: float = 0.3
+    """The silhouette test classifies a frame pair at most this often (its frames are
+    nearly alike closer in time)."""
     silhouette_min_frames: int = 8
     silhouette_min_zones: int = 6
     silhouette_depth_mm: float = 150.0
@@ -396,6 +399,7 @@ class RigLearner:
         """Angle (+-45) of a diagonal band the target shows in the chip's own grid."""
         self._band_evidence: list[str | None] = [None] * s
         self._sil_done = [False] * s
+        self._sil_last_t = -math.inf
         self._noise = [1.0] * s
         self._noise_samples = [_Ring(512) for _ in range(s)]
         self._origins = np.array([[p.x_mm, p.y_mm] for p in self.rig.sensors])
@@ -480,6 +484,11 @@ class RigLearner:
                 self._learned = self._snapshot()
                 changed = True
         ev = estimator.last_fit
+        if not all(self._sil_done) and t_s - self._sil_last_t >= self.config.silhouette_interval_s:
+            # The roll is read from the foreground alone: with the roll wrong the fit
+            # may keep one sensor only, or none, and must not hold up the finding.
+            self._sil_last_t = t_s
+            changed |= self._silhouette(frames, background)
         # Once the steps stop moving anything, look at frames less often (down to one in
         # 8 * min_interval_s): the rig does not change, the learner's cost should fade.
         interval = self.config.min_interval_s * 2.0 ** min(self._quiet_steps, 3)
@@ -497,7 +506,6 @@ class RigLearner:
             # first, the spots seen while the discrete questions were open count too.
             self._new_place |= self._reservoir.add(frames, ev.x_mm, ev.y_mm)
             self._refine_since += 1
-        changed |= self._silhouette(estimator, ev, frames)
         if not all(self._cols_done) and len(self._col_samples) < self.config.mirror_max_samples \
                 and t_s - self._col_last_t >= self.config.mirror_interval_s \
                 and self._off_axis(estimator, ev):
@@ -564,8 +572,8 @@ class RigLearner:
         return changed
 
     # --- discrete: roll from the target's silhouette -------------------------------------
-    def _silhouette(self, estimator: BestEstimator, ev: FitEvidence,
-                    frames: Mapping[str, ZoneFrame | None]) -> bool:
+    def _silhouette(self, frames: Mapping[str, ZoneFrame | None],
+                    background: BackgroundModel) -> bool:
         """Roll by 45 deg: a vertical target shows as a vertical band of zones in an
         upright sensor and as a diagonal one in a sensor rolled by 45 deg. Per frame the
         nearest connected group of foreground zones (within ``silhouette_depth_mm`` of its
@@ -579,10 +587,10 @@ class RigLearner:
             if self._sil_done[j]:
                 continue
             frame = frames.get(sid)
-            if frame is None:
+            limit = background.near_limit_mm(sid, z)
+            if frame is None or limit is None or frame.resolution != z:
                 continue
-            code = ev.code[j * z:(j + 1) * z]
-            fg = (code == USED) | (code == OUTLIER) | (code == UNUSED)
+            fg = frame.valid_mask() & (frame.distance_mm < limit)
             group = _nearest_group(frame.distance_mm, fg, n, cfg.silhouette_depth_mm)
             if group.size < cfg.silhouette_min_zones:
                 continue
