@@ -61,6 +61,8 @@ class Pipeline:
                                   initial=adjustment) if learn_rig else None
         self.tracker = Tracker(tracker_config)
         self._ready = False
+        self._ready_t_s: float | None = None
+        """When the online background was first learned (None: not yet, or captured)."""
         self._pairs = 0
         self.background_every = 4
         """Frame pairs per online background update once the background is learned."""
@@ -168,6 +170,8 @@ class Pipeline:
             dt = max(0.0, t_s - state.t_s)
             px, py, vx, vy = state.x.tolist()
             hint = (px + vx * dt, py + vy * dt)
+        # Whether this frame pair is estimated against a learned empty scene.
+        learned_scene = not self.learn_online or self._background_ready()
         raw = self._best.estimate_raw(frames, self.background, hint)
         if self.learn_online:
             self._learn_background(frames, self._best.last_fit)
@@ -194,6 +198,16 @@ class Pipeline:
         z = None if not raw.valid or raw.x_mm is None or raw.y_mm is None \
             else (raw.x_mm, raw.y_mm)
         out = self.tracker.step(t_s, z, raw.covariance_mm2, raw.sigma_mm)
+        if self.learn_online and self._ready_t_s is None:
+            if not learned_scene:
+                # The track runs, but says nothing until the empty scene is known (the
+                # floor seen by both sensors through a roll the header does not know
+                # fits as a target): a target there from the first frame shows the
+                # moment the scene is learned, a phantom never.
+                return TrackResult.no_target(t_s, best.NAME, raw.zones,
+                                             (*raw.flags, "learning_background", "no_target"),
+                                             raw.degraded)
+            self._ready_t_s = t_s
         if out.state is None or not out.confirmed:
             flags = raw.flags if not raw.valid else (*raw.flags, "tentative", "no_target")
             return TrackResult.no_target(t_s, best.NAME, raw.zones, flags, raw.degraded)
@@ -202,8 +216,10 @@ class Pipeline:
             # while the track coasts; two agreeing jumps restart the track there.
             return TrackResult.no_target(t_s, best.NAME, raw.zones,
                                          (*raw.flags, "gated", "no_target"), raw.degraded)
-        if not out.accepted and t_s - self.tracker.last_accept_t_s \
-                > self.guard.config.coast_valid_s:
+        if not out.accepted and (t_s - self.tracker.last_accept_t_s
+                                 > self.guard.config.coast_valid_s
+                                 or self.tracker.last_accept_t_s < (self._ready_t_s or 0.0)):
+            # (nor a prediction of a track nothing has confirmed since the scene was learned)
             return TrackResult.no_target(t_s, best.NAME, raw.zones,
                                          (*raw.flags, "coasting"), raw.degraded)
         x0, x1, v0, v1 = out.state.x.tolist()
