@@ -198,12 +198,12 @@ class LearnerConfig:
     """Stored frames refitted per frame pair: a refinement spreads over a few seconds
     instead of holding the processor while the sensors' reading threads wait."""
     refine_frame_weight: float = 0.5
+    """Weight of one stored frame in the refinement's solution (the covariance keeps
+    :attr:`frame_weight`: frames at one spot share their model errors)."""
     refine_sigma_bias_sd: float = 0.5
     """The refinement moves the sigma bias from the online steps' value only this far
     (prior sd): over a few dozen frames it trades against the range excess (weak returns
     are the target's edges, where the zone model is least exact)."""
-    """Weight of one stored frame in the refinement's solution (the covariance keeps
-    :attr:`frame_weight`: frames at one spot share their model errors)."""
 
 
 @dataclass(frozen=True)
@@ -492,6 +492,15 @@ class RigLearner:
         # Once the steps stop moving anything, look at frames less often (down to one in
         # 8 * min_interval_s): the rig does not change, the learner's cost should fade.
         interval = self.config.min_interval_s * 2.0 ** min(self._quiet_steps, 3)
+        if ev is None and self._columns_open(t_s) and self._both_see_something(
+                frames, background):
+            # No joint fit: a sensor whose grid runs the other way makes the two disagree
+            # everywhere off its axis. Its own fit still shows where it sees the target.
+            self._col_last_t = t_s
+            changed |= self._singles(estimator, frames, background, True)
+            if changed:
+                self._learned = self._snapshot()
+            return changed
         if ev is None or t_s - self._last_t < interval:
             return changed
         z = self.rig.resolution
@@ -506,9 +515,7 @@ class RigLearner:
             # first, the spots seen while the discrete questions were open count too.
             self._new_place |= self._reservoir.add(frames, ev.x_mm, ev.y_mm)
             self._refine_since += 1
-        if not all(self._cols_done) and len(self._col_samples) < self.config.mirror_max_samples \
-                and t_s - self._col_last_t >= self.config.mirror_interval_s \
-                and self._off_axis(estimator, ev):
+        if self._columns_open(t_s) and self._off_axis(estimator, ev):
             self._col_last_t = t_s
             changed |= self._singles(estimator, frames, background, True)
         if self.learn_continuous and not self._bootstrapped and not changed \
@@ -587,10 +594,9 @@ class RigLearner:
             if self._sil_done[j]:
                 continue
             frame = frames.get(sid)
-            limit = background.near_limit_mm(sid, z)
-            if frame is None or limit is None or frame.resolution != z:
+            fg = _foreground(frame, sid, background, z)
+            if frame is None or fg is None:
                 continue
-            fg = frame.valid_mask() & (frame.distance_mm < limit)
             group = _nearest_group(frame.distance_mm, fg, n, cfg.silhouette_depth_mm)
             if group.size < cfg.silhouette_min_zones:
                 continue
@@ -632,6 +638,22 @@ class RigLearner:
         return changed
 
     # --- discrete: columns from the two sensors' agreement -------------------------------
+    def _columns_open(self, t_s: float) -> bool:
+        """Whether the column test wants another frame now."""
+        return not all(self._cols_done) \
+            and len(self._col_samples) < self.config.mirror_max_samples \
+            and t_s - self._col_last_t >= self.config.mirror_interval_s
+
+    def _both_see_something(self, frames: Mapping[str, ZoneFrame | None],
+                            background: BackgroundModel) -> bool:
+        """Whether every sensor has enough zones nearer than its learned empty scene."""
+        z = self.rig.resolution
+        for sid in self._ids:
+            fg = _foreground(frames.get(sid), sid, background, z)
+            if fg is None or int(np.count_nonzero(fg)) < self._min_zones:
+                return False
+        return True
+
     def _off_axis(self, estimator: BestEstimator, ev: FitEvidence) -> bool:
         """Whether the joint fit puts the target where an undecided sensor's mirror image
         would lie clearly elsewhere (the test costs two single-sensor fits)."""
@@ -1264,6 +1286,16 @@ class RigLearner:
         as computed at the last learning frame (it changes slowly with the position); None
         before the first."""
         return self._position_cov
+
+
+def _foreground(frame: ZoneFrame | None, sensor_id: str, background: BackgroundModel,
+                resolution: int) -> NDArray[np.bool_] | None:
+    """Zones of ``frame`` with a valid return nearer than the learned empty scene (None:
+    no frame, or the scene not learned yet)."""
+    limit = background.near_limit_mm(sensor_id, resolution)
+    if frame is None or limit is None or frame.resolution != resolution:
+        return None
+    return np.asarray(frame.valid_mask() & (frame.distance_mm < limit))
 
 
 def _nearest_group(distance_mm: FloatArray, candidates: NDArray[np.bool_], n: int,
