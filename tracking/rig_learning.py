@@ -629,6 +629,7 @@ class RigLearner:
             self._band_evidence[j] = (
                 f"the target shows as a band {band:+.0f} deg from vertical in its zones in "
                 f"{sil.diagonal[best]} of {sil.frames} frames, upright in {sil.upright}")
+            self._floor_along_band(j, band, background)
             self._reset_sensor(j)
             # The bootstrap's excess and convention were fitted with the wrong zone
             # shapes: it runs again, as after a column decision.
@@ -636,6 +637,44 @@ class RigLearner:
             self._boot_frames.clear()
             changed = True
         return changed
+
+    def _floor_along_band(self, j: int, band: float, background: BackgroundModel) -> None:
+        """Which end of a rolled sensor's band is down: the floor lies at one end of the
+        vertical the band shows, the corner its rows' test sees only in part. A band at
+        +-45 deg fits a roll r and r + 180 alike; the near returns of the empty scene at
+        either end of its axis tell them apart, as the rows do for an upright sensor."""
+        sid = self._ids[j]
+        dist = background.distances(sid)
+        if dist is None or dist.shape[0] != self.rig.resolution:
+            return
+        n = grid_size(self.rig.resolution)
+        r, c = np.divmod(np.arange(n * n), n)
+        a = math.radians(band)
+        # Along the band's axis from its grid-top end (rows run down) to its bottom end.
+        t = (r - (n - 1) / 2.0) * math.cos(a) + (c - (n - 1) / 2.0) * math.sin(a)
+        span = float(np.max(np.abs(t)))
+        end = span * (1.0 - 2.0 * self.config.floor_quarter)
+        near = np.isfinite(dist) & (dist < self.config.near_factor
+                                    * max(self.rig.baseline_mm, 500.0))
+        top, bottom = int(np.count_nonzero(near & (t < -end))), \
+            int(np.count_nonzero(near & (t > end)))
+        need = max(2, n // 4)
+        ratio = self.config.ratio * 0.75
+        where = (f"along its band, {top} zones at the top end and {bottom} at the bottom end "
+                 "return a near surface (floor, boards)")
+        if top >= need and (top + 1) >= ratio * (bottom + 1):
+            reverse = True
+        elif bottom >= need and (bottom + 1) >= ratio * (top + 1):
+            reverse = False
+        else:
+            return
+        self._rows_evidence[j] = ("reversed" if reverse else "normal",
+                                  f"its {'top' if reverse else 'bottom'} end sees the floor: "
+                                  f"{where}")
+        if self._rows_reversed[j] != reverse or self._cols_reversed[j] != reverse:
+            # A rolled sensor is turned, never mirrored: rows and columns together.
+            self._rows_reversed[j] = self._cols_reversed[j] = reverse
+            self._cols_assumed[j] = not self._cols_done[j]
 
     # --- discrete: columns from the two sensors' agreement -------------------------------
     def _columns_open(self, t_s: float) -> bool:
@@ -762,28 +801,45 @@ class RigLearner:
         if any(base.of(sid).layout != estimator.adjustment.of(sid).layout for sid in self._ids):
             estimator = BestEstimator(estimator.rig, estimator.config, base)
         cap = estimator.config.tukey_c
-        results: list[tuple[float, float, float]] = []  # (cost, excess, mix)
+        z = self.rig.resolution
+        foreground = []
+        for frames in self._boot_frames:
+            masks = [_foreground(frames.get(sid), sid, background, z) for sid in self._ids]
+            foreground.append(sum(int(np.count_nonzero(m)) for m in masks if m is not None))
+        results: list[tuple[float, float, float, float]] = []  # (cost, excess, mix, kept)
         for mix in (0.0, 1.0):
             tried: dict[float, float] = {}
+            kept: dict[float, float] = {}
 
-            def cost(excess: float, mix: float = mix, tried: dict[float, float] = tried
-                     ) -> float:
+            def cost(excess: float, mix: float = mix, tried: dict[float, float] = tried,
+                     kept: dict[float, float] = kept) -> float:
                 adjust = RigAdjustment({sid: replace(base.of(sid), excess_mm=float(excess),
                                                      convention_mix=mix)
                                         for sid in self._ids})
                 trial = estimator.with_readings(adjust)
-                total, zones = 0.0, 0
-                for frames in self._boot_frames:
+                total, zones, fitted, fit_zones = 0.0, 0, 0.0, 0
+                for frames, seen in zip(self._boot_frames, foreground, strict=True):
                     raw = trial.estimate_raw(frames, background)
                     ev = trial.last_fit
                     if not raw.valid or ev is None:
-                        total += 20.0
-                        zones += 20
+                        total += max(seen, 20)
+                        zones += max(seen, 20)
+                        fitted += 20.0
+                        fit_zones += 20
                         continue
                     r = np.minimum(np.abs(ev.residual[:ev.n]), cap) / cap
-                    total += float(np.sum(1.0 - (1.0 - r * r) ** 3))
-                    zones += ev.n
+                    loss = float(np.sum(1.0 - (1.0 - r * r) ** 3))
+                    # The excess is chosen with every zone that sees something counted,
+                    # explained or not: a fit that keeps few zones (a target put far
+                    # away) must not look better for it ...
+                    total += loss + max(seen - ev.n, 0)
+                    zones += max(seen, ev.n)
+                    # ... layouts are compared on the zones their fits keep (which way
+                    # the rows run shows in how the target's own zones fit).
+                    fitted += loss
+                    fit_zones += ev.n
                 tried[excess] = total / max(zones, 1)
+                kept[excess] = fitted / max(fit_zones, 1)
                 return tried[excess]
 
             for e in ([0.0] if self.rig.resolution == 16 else []) + coarse.tolist():
@@ -812,12 +868,12 @@ class RigLearner:
             # is taken as it is.
             if self.rig.resolution == 16 and tried[best] * 1.3 > tried[0.0]:
                 excess, best = 0.0, 0.0
-            results.append((tried[best], excess, mix))
+            results.append((tried[best], excess, mix, kept[best]))
         # The other convention must fit clearly better: at 4x4 its row profile trades
         # against the excess.
         own, other_end = results
         chosen, other = (other_end, own) if other_end[0] * 1.25 < own[0] else (own, other_end)
-        self._grid_result = (chosen[0], chosen[1], chosen[2], other[0] / max(chosen[0], 1e-9))
+        self._grid_result = (chosen[3], chosen[1], chosen[2], other[0] / max(chosen[0], 1e-9))
 
     def _combo_costs(self) -> FloatArray | None:
         """Disagreement cost of each (sensor 0 mirrored?, sensor 1 mirrored?) over the
