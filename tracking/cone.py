@@ -119,9 +119,19 @@ def _bearing_and_n(az_deg: FloatArray, el_deg: FloatArray, rot: FloatArray
 @lru_cache(maxsize=64)
 def zone_pieces(resolution: int, roll_deg: float = 0.0, pitch_deg: float = 0.0,
                 layout: ZoneLayout = UPRIGHT) -> ZonePieces:
-    """The pieces of every zone of a sensor with this roll, pitch and layout (cached: a
-    few milliseconds; the rig learner rebuilds estimators as it learns)."""
+    """The pieces of every zone of a sensor with this roll, pitch and layout (cached: the
+    rig learner rebuilds estimators as it learns).
+
+    A layout's reversed rows or columns only permute the zones (chip zone ``k`` has upright
+    zone ``perm[k]``'s direction, and each zone's pieces depend on its direction alone), so
+    only the upright grid of each roll, pitch and field of view is integrated (25-35 ms at
+    8x8, a burst the sensors' reading threads would wait for); a turned-over or mirrored
+    grid is that one's pieces reordered (well under a millisecond)."""
     grid_size(resolution)
+    if layout.rows_reversed or layout.columns_reversed:
+        return _permuted(zone_pieces(resolution, roll_deg, pitch_deg,
+                                     ZoneLayout(fov_scale=layout.fov_scale)),
+                         layout.permutation(resolution))
     rot = rotation_matrix(0.0, pitch_deg, roll_deg)
     az, el, grid, ring, half = _zone_grid(resolution, layout, FINE)
     # Fine samples, (Z, F*F), uniform in angle as the chip's zones (and the simulator).
@@ -175,6 +185,22 @@ def zone_pieces(resolution: int, roll_deg: float = 0.0, pitch_deg: float = 0.0,
             dens.append(row)
     out = ZonePieces(np.array(zone_of, dtype=np.intp), np.array(los), np.array(his),
                      np.array(dens), zone_lo, zone_hi, cos_centre)
+    for arr in (out.zone, out.lo, out.hi, out.density, out.zone_lo, out.zone_hi,
+                out.cos_centre):
+        arr.setflags(write=False)
+    return out
+
+
+def _permuted(upright: ZonePieces, perm: NDArray[np.intp]) -> ZonePieces:
+    """The pieces of a grid whose chip zone ``k`` looks where upright zone ``perm[k]``
+    does: each zone's pieces moved, in order, to its new place."""
+    first = np.searchsorted(upright.zone, np.arange(perm.shape[0] + 1))
+    counts = (first[1:] - first[:-1])[perm]
+    offsets = np.concatenate([[0], np.cumsum(counts)[:-1]])
+    pieces = np.repeat(first[:-1][perm] - offsets, counts) + np.arange(int(counts.sum()))
+    out = ZonePieces(np.repeat(np.arange(perm.shape[0]), counts).astype(np.intp),
+                     upright.lo[pieces], upright.hi[pieces], upright.density[pieces],
+                     upright.zone_lo[perm], upright.zone_hi[perm], upright.cos_centre[perm])
     for arr in (out.zone, out.lo, out.hi, out.density, out.zone_lo, out.zone_hi,
                 out.cos_centre):
         arr.setflags(write=False)
