@@ -346,6 +346,16 @@ def _solve2(h00: float, h01: float, h11: float, g0: float, g1: float
     return x0, x1
 
 
+def _column_medians(d: FloatArray, cols: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """The distinct values of ``cols`` (sorted) and the median of ``d`` in each, as
+    ``np.unique`` and ``np.median`` per column give them, in one sort."""
+    order = np.lexsort((d, cols))
+    cs, ds = cols[order], d[order]
+    first = np.flatnonzero(np.concatenate([[True], cs[1:] != cs[:-1]]))
+    count = np.diff(np.append(first, cs.size))
+    return cs[first], (ds[first + (count - 1) // 2] + ds[first + count // 2]) / 2.0
+
+
 def _weights(res: FloatArray, loss: str, k: float) -> FloatArray:
     """IRLS weights: Huber (1 inside k, k/|r| outside) or Tukey ((1 - (r/k)^2)^2, 0 beyond)."""
     if loss == "huber":
@@ -458,6 +468,8 @@ class BestEstimator:
         self._zone_sets: dict[tuple[int, bytes], _Zones] = {}
         self._selections: dict[bytes, _Selection] = {}
         self._restrictions: dict[tuple[bytes, bytes], _Selection] = {}
+        self._groupings: dict[bytes, tuple[tuple[tuple[NDArray[np.intp], ...], ...], bool,
+                                           NDArray[np.intp]]] = {}
         # The limit applies to the reported sigma raised to min_sigma_mm.
         self._sigma_limit = cfg.max_sigma_mm if cfg.min_sigma_mm <= cfg.max_sigma_mm \
             else -math.inf
@@ -889,7 +901,8 @@ class BestEstimator:
         kept = fit.residual_norm[~outlier] if n_out else fit.residual_norm
         rms_norm = math.sqrt(float(kept @ kept) / kept.size) if kept.size else 10.0
         if self._adjusted:  # against the chip's own sigma, not the learned noise
-            rms_norm *= float(np.mean(self._noise[idx] / self._reading_scale[idx]))
+            rms_norm *= float(np.add.reduce(self._noise[idx] / self._reading_scale[idx])) \
+                / idx.size  # np.mean's sum and division, without its overhead
         quality = 1.0 / (1.0 + max(0.0, rms_norm - 1.0) ** 2 / 4.0)
         quality *= 1.0 - n_out / idx.size  # zones the model could not explain
         if ambient:
@@ -943,10 +956,19 @@ class BestEstimator:
 
     def _grouping(self, idx: NDArray[np.intp], counts: list[int]
                   ) -> tuple[tuple[tuple[NDArray[np.intp], ...], ...], bool, NDArray[np.intp]]:
-        """The ``groups``, ``several`` and ``starts`` fields of a :class:`_Selection`."""
+        """The ``groups``, ``several`` and ``starts`` fields of a :class:`_Selection`,
+        cached by the used zones (they follow from ``idx`` alone, and selection patterns
+        that differ only in zones the fit does not use share them)."""
+        packed = idx.tobytes()
+        found = self._groupings.get(packed)
+        if found is not None:
+            return found
         groups = self._groups(idx)
         starts = np.cumsum([0, *counts])[:-1][np.asarray(counts) > 0].astype(np.intp)
-        return groups, any(len(g) > 1 for g in groups), starts
+        if len(self._groupings) > 1024:
+            self._groupings.clear()
+        out = self._groupings[packed] = (groups, any(len(g) > 1 for g in groups), starts)
+        return out
 
     def _groups(self, idx: NDArray[np.intp]) -> tuple[tuple[NDArray[np.intp], ...], ...]:
         """:attr:`_Selection.groups` for the used zones ``idx`` (fused rows)."""
@@ -989,8 +1011,7 @@ class BestEstimator:
                     parts.append(pos)
                     continue
                 cols = self._bearing_col[sel.idx[pos]]
-                ucols = np.unique(cols)
-                med = np.array([np.median(d[cols == c]) for c in ucols])
+                ucols, med = _column_medians(d, cols)
                 cuts = np.flatnonzero(np.abs(np.diff(med)) > limit)
                 if cuts.size == 0:
                     parts.append(pos)
