@@ -466,6 +466,8 @@ class BestEstimator:
         self._min_single = cfg.min_zones_single if z == 64 else min(cfg.min_zones_single, 2)
         self._reason_cache: dict[bytes, tuple[str, ...]] = {}
         self._zone_sets: dict[tuple[int, bytes], _Zones] = {}
+        self._used_sets: dict[bytes, ConeZones] = {}
+        """The pieces' part of ``_zone_sets`` by the zones that saw the target."""
         self._selections: dict[bytes, _Selection] = {}
         self._restrictions: dict[tuple[bytes, bytes], _Selection] = {}
         self._groupings: dict[bytes, tuple[tuple[tuple[NDArray[np.intp], ...], ...], bool,
@@ -527,7 +529,15 @@ class BestEstimator:
             self._zone_sets.clear()
         origin = self._origin[zones]
         if self._cone is not None:
-            cone = cone_subset(self._cone, zones, n, self.rig.distance_model == "axial")
+            axial = self.rig.distance_model == "axial"
+            target = zones[:n]
+            used = self._used_sets.get(target.tobytes())
+            if used is None:
+                if len(self._used_sets) > 256:
+                    self._used_sets.clear()
+                used = self._used_sets[target.tobytes()] = cone_subset(self._cone, target, n,
+                                                                       axial)
+            cone = cone_subset(self._cone, zones, n, axial, used)
             out = _Zones(zones, n, cone, None, origin)
         else:
             assert self._sampled is not None

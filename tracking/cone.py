@@ -315,8 +315,17 @@ class ConeZones:
     """(n,) the radial-to-axial factor under the axial convention, else 1."""
 
 
-def subset(model: ConeModel, zones: NDArray[np.intp], n: int, axial: bool) -> ConeZones:
-    """Constants of the zone set ``zones`` (fused rows; the first ``n`` saw the target)."""
+def subset(model: ConeModel, zones: NDArray[np.intp], n: int, axial: bool,
+           used: ConeZones | None = None) -> ConeZones:
+    """Constants of the zone set ``zones`` (fused rows; the first ``n`` saw the target).
+
+    ``used``, the subset of ``zones[:n]`` alone, supplies the pieces' part (the costly
+    one): the zone sets of consecutive fits mostly differ only in the empty zones."""
+    if used is not None:
+        p = used.pieces
+        rows = np.concatenate([used.rows[:, :5 * p],
+                               model.zone_rows[:, :, zones].reshape(3, -1)], axis=1)
+        return ConeZones(rows, p, used.density, used.inv_width, used.starts, used.scale)
     pieces, starts = model.pieces_of(zones[:n])
     p = pieces.size
     rows = np.concatenate([model.piece_rows[:, :, pieces].reshape(3, -1),
