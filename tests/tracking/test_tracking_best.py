@@ -130,3 +130,20 @@ def test_pitched_or_rolled_rig_uses_the_continuous_model_and_tracks(pitch: float
     assert est._cone is not None and est._sampled is None
     r = est.estimate({s: scene.measure(s, 64, 0.0) for s in ("left", "right")}, 0.0, bg)
     assert r.valid and np.hypot(r.x_mm - 450.0, r.y_mm - 500.0) < 2.0
+
+
+def test_depth_split_column_medians_are_numpys() -> None:
+    # The depth split (a person behind the target, seen in the next column) compares each
+    # bearing column's median range; one sort gives what np.unique and np.median per column
+    # give, ties, even counts and repeated readings included.
+    from tracking.best import _column_medians
+
+    rng = np.random.default_rng(3)
+    for _ in range(300):
+        n = int(rng.integers(1, 40))
+        cols = np.round(rng.integers(-4, 5, n) + rng.choice([0.0, 0.375], n), 3)
+        d = rng.uniform(200.0, 2500.0, n)
+        d[rng.random(n) < 0.3] = 800.0  # repeated readings
+        ucols, med = _column_medians(d, cols)
+        assert np.array_equal(ucols, np.unique(cols))
+        assert np.array_equal(med, [np.median(d[cols == c]) for c in ucols])

@@ -9,6 +9,7 @@ import pytest
 
 from tracking.cone import ConeModel, cone_integrate, subset
 from tracking.geometry import Rig
+from tracking.layout import ZoneLayout
 from tracking.model import ZoneModel, zone_returns
 
 
@@ -68,3 +69,53 @@ def test_cone_model_is_continuous_in_the_candidate() -> None:
     seen = found.all(axis=0)
     assert seen.sum() >= 2
     assert np.abs(np.diff(pred[:, seen], axis=0)).max() < 0.1
+
+
+@pytest.mark.parametrize(("resolution", "roll", "orientation", "fov_scale"), [
+    (64, 0.0, "upside_down", 1.0),
+    (64, 135.0, "mirrored", 1.0),   # a rolled, mirrored grid: pieces of the upright one
+    (16, 135.0, "upside_down", 1.0),
+    (16, 0.0, "flipped", 1.04),     # with a wider field of view
+])
+def test_reversed_grids_predict_what_their_own_sampled_cone_does(
+        resolution: int, roll: float, orientation: str, fov_scale: float) -> None:
+    # A turned-over or mirrored grid's pieces are the upright grid's reordered
+    # (tracking.cone.zone_pieces): every zone must still predict what the finely sampled
+    # cone of that layout gives, zone by zone (a wrong reordering is off by the range
+    # difference between two zones: tens of millimetres).
+    layout = ZoneLayout.named(orientation, fov_scale)
+    rig = Rig.paper(resolution=resolution)
+    poses = [replace(p, roll_deg=roll) for p in rig.sensors]
+    cone = ConeModel.build(poses, resolution, 50.0, [layout, layout])
+    fine = ZoneModel.concat([ZoneModel.build(p, resolution, 64, layout=layout,
+                                             columns=False) for p in poses])
+    rng = np.random.default_rng(11)
+    cand = np.column_stack([rng.uniform(150, 800, 30), rng.uniform(150, 850, 30),
+                            np.ones(30)])
+    n = 2 * resolution
+    zones = subset(cone, np.arange(n, dtype=np.intp), n, axial=True)
+    pred, found, _gap, _rng = cone_integrate(zones, cand @ zones.rows, n, 50.0)
+    ref, signal, _miss, _depth = zone_returns(fine, cand[:, :2], 50.0, "axial")
+    both = found & ~np.isnan(ref)
+    strong = both & (signal > np.percentile(signal[both], 20))
+    err = np.abs(pred - ref)[strong]
+    assert strong.sum() > 150
+    assert np.percentile(err, 90) < 0.3 and err.max() < 1.5
+
+
+def test_a_zone_set_from_its_cached_target_zones_is_the_same_model() -> None:
+    # best caches the pieces of the zones that saw the target and adds the empty zones of
+    # each fit (tracking.cone.subset's ``used``): the same prediction, bit for bit.
+    rig = Rig.paper(resolution=64)
+    poses = [replace(p, roll_deg=135.0) for p in rig.sensors]
+    cone = ConeModel.build(poses, 64, 50.0)
+    zones = np.array([20, 21, 28, 29, 36, 90, 91, 99, 12, 13, 44, 100], dtype=np.intp)
+    n = 8
+    direct = subset(cone, zones, n, axial=True)
+    reused = subset(cone, zones, n, axial=True, used=subset(cone, zones[:n], n, axial=True))
+    cand = np.array([[480.0, 520.0, 1.0], [481.0, 520.0, 1.0], [480.0, 521.0, 1.0]])
+    a = cone_integrate(direct, cand @ direct.rows, n, 50.0)
+    b = cone_integrate(reused, cand @ reused.rows, n, 50.0)
+    assert a[1].any()
+    for x, y in zip(a, b, strict=True):
+        assert np.array_equal(x, y)
