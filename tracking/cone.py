@@ -68,6 +68,9 @@ _NODES_SUM = np.vstack([np.stack([(1.0 - _GL_X) / 2.0, -(1.0 + _GL_X) / 2.0]).T,
 _W = _GL_W / 2.0
 """Gauss weights on [0, 1] of a piece's theta range (times its length below)."""
 
+_LEGENDRE_NORM = np.array([1.0, 3.0, 5.0])
+"""``2 l + 1`` of Legendre P0..P2: a projection's coefficient is that times the mean."""
+
 PIECE_COLUMNS = 5
 """Per piece, the projections of ``[x, y, 1]``: ``D sin(lo - phi_c) / R``,
 ``-D sin(hi - phi_c) / R``, the distance along the lower edge (> 0: in front), and the
@@ -110,10 +113,36 @@ def _zone_grid(resolution: int, layout: ZoneLayout, fine: int
 
 def _bearing_and_n(az_deg: FloatArray, el_deg: FloatArray, rot: FloatArray
                    ) -> tuple[FloatArray, FloatArray]:
+    return _turned(_unit_rays(az_deg, el_deg), rot)
+
+
+def _unit_rays(az_deg: FloatArray, el_deg: FloatArray) -> FloatArray:
     local = local_axial_rays(az_deg, el_deg)
     local /= np.linalg.norm(local, axis=-1, keepdims=True)
+    return local
+
+
+def _turned(local: FloatArray, rot: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """World bearing and horizontal length of unit sensor-frame rays under ``rot``."""
     d = local @ rot.T
     return np.arctan2(d[..., 1], d[..., 0]), np.hypot(d[..., 0], d[..., 1])
+
+
+@lru_cache(maxsize=8)
+def _fine_samples(resolution: int, fov_scale: float) -> tuple[FloatArray, FloatArray]:
+    """The unit rays of every upright zone's fine samples (Z, FINE^2, 3), uniform in angle
+    as the chip's zones (and the simulator), and each zone's radial-to-axial factor (the
+    continuous limit of sum(cos^3) / sum(cos^2)): both free of roll and pitch, so a new
+    roll only turns them."""
+    az, el, grid, _ring, half = _zone_grid(resolution, ZoneLayout(fov_scale=fov_scale), FINE)
+    ga, ge = np.meshgrid(grid, grid, indexing="xy")
+    s_az = az[:, None] + ga.ravel()[None] * half
+    s_el = el[:, None] + ge.ravel()[None] * half
+    local = _unit_rays(s_az, s_el)
+    cos_g = 1.0 / np.sqrt(1.0 + np.tan(np.radians(s_az)) ** 2 + np.tan(np.radians(s_el)) ** 2)
+    cos_centre = np.sum(cos_g**3, axis=1) / np.sum(cos_g**2, axis=1)
+    local.setflags(write=False)
+    return local, cos_centre
 
 
 @lru_cache(maxsize=64)
@@ -124,30 +153,25 @@ def zone_pieces(resolution: int, roll_deg: float = 0.0, pitch_deg: float = 0.0,
 
     A layout's reversed rows or columns only permute the zones (chip zone ``k`` has upright
     zone ``perm[k]``'s direction, and each zone's pieces depend on its direction alone), so
-    only the upright grid of each roll, pitch and field of view is integrated (25-35 ms at
-    8x8, a burst the sensors' reading threads would wait for); a turned-over or mirrored
-    grid is that one's pieces reordered (well under a millisecond)."""
+    only the upright grid of each roll, pitch and field of view is integrated (12-16 ms at
+    8x8 once the roll-free fine samples are built, 25-35 ms before these changes: a burst
+    the sensors' reading threads wait for); a turned-over or mirrored grid is that one's
+    pieces reordered (well under a millisecond)."""
     grid_size(resolution)
     if layout.rows_reversed or layout.columns_reversed:
         return _permuted(zone_pieces(resolution, roll_deg, pitch_deg,
                                      ZoneLayout(fov_scale=layout.fov_scale)),
                          layout.permutation(resolution))
     rot = rotation_matrix(0.0, pitch_deg, roll_deg)
-    az, el, grid, ring, half = _zone_grid(resolution, layout, FINE)
-    # Fine samples, (Z, F*F), uniform in angle as the chip's zones (and the simulator).
-    ga, ge = np.meshgrid(grid, grid, indexing="xy")
-    s_az = az[:, None] + ga.ravel()[None] * half
-    s_el = el[:, None] + ge.ravel()[None] * half
-    phi, n = _bearing_and_n(s_az, s_el, rot)
+    az, el, _grid, ring, half = _zone_grid(resolution, layout, FINE)
+    fine, cos_centre = _fine_samples(resolution, layout.fov_scale)
+    phi, n = _turned(fine, rot)  # (Z, F*F)
     b_az = az[:, None] + ring[None, :, 0] * half
     b_el = el[:, None] + ring[None, :, 1] * half
     phi_edge, _n = _bearing_and_n(b_az, b_el, rot)
     corners = _bearing_and_n(az[:, None] + np.array([-1, 1, -1, 1.0])[None] * half,
                              el[:, None] + np.array([-1, -1, 1, 1.0])[None] * half, rot)[0]
     zone_lo, zone_hi = phi_edge.min(axis=1), phi_edge.max(axis=1)
-    # Radial -> axial factor: the continuous limit of sum(cos^3) / sum(cos^2), roll-free.
-    cos_g = 1.0 / np.sqrt(1.0 + np.tan(np.radians(s_az)) ** 2 + np.tan(np.radians(s_el)) ** 2)
-    cos_centre = np.sum(cos_g**3, axis=1) / np.sum(cos_g**2, axis=1)
     weight = 1.0 / (FINE * FINE)
     zone_of: list[int] = []
     los: list[float] = []
@@ -169,13 +193,19 @@ def zone_pieces(resolution: int, roll_deg: float = 0.0, pitch_deg: float = 0.0,
             inside = (p >= a) & (p < b) if b < hi_k else (p >= a)
             w = b - a
             x = (p[inside] - a) * (2.0 / w) - 1.0
-            legendre = np.stack([np.ones_like(x), x, 1.5 * x * x - 0.5])  # P0, P1, P2
+            legendre = np.empty((3, x.shape[0]))  # P0, P1, P2 (no np.stack: 190 pieces)
+            legendre[0] = 1.0
+            legendre[1] = x
+            np.multiply(1.5 * x, x, out=legendre[2])
+            legendre[2] -= 0.5
             row = []
+            n_in = nn[inside]
+            norm = _LEGENDRE_NORM / w
             for power in (3, 2):
-                v = nn[inside] ** power * weight
+                v = n_in**power * weight
                 # Least-squares projection of the density on P0..P2 over the piece, per
                 # radian: c_l = (2l + 1) / 2 * int rho P_l dx, dx = 2 dphi / w.
-                c = (legendre @ v) * (np.array([1.0, 3.0, 5.0]) / w)
+                c = (legendre @ v) * norm
                 # As a polynomial in the piece's fraction f = (x + 1) / 2:
                 # c0 + c1 (2f - 1) + c2 (6f^2 - 6f + 1).
                 row += [c[0] - c[1] + c[2], 2.0 * c[1] - 6.0 * c[2], 6.0 * c[2]]
