@@ -8,9 +8,27 @@ import numpy as np
 import pytest
 
 from tracking.cone import ConeModel, cone_integrate, subset
-from tracking.geometry import Rig
-from tracking.layout import ZoneLayout
+from tracking.geometry import Rig, SensorPose
+from tracking.layout import UPRIGHT, ZoneLayout
 from tracking.model import ZoneModel, zone_returns
+
+
+def _against_sampled(poses: list[SensorPose], resolution: int, layout: ZoneLayout,
+                     count: int, seed: int
+                     ) -> tuple[np.ndarray, tuple[np.ndarray, ...], np.ndarray, np.ndarray]:
+    """Random candidates, the cone model's outputs for every zone of ``poses``, and the
+    distance and signal of a cone sampled with 64 x 64 sub-rays per zone (its definition)."""
+    cone = ConeModel.build(poses, resolution, 50.0, [layout] * len(poses))
+    fine = ZoneModel.concat([ZoneModel.build(p, resolution, 64, layout=layout,
+                                             columns=False) for p in poses])
+    rng = np.random.default_rng(seed)
+    cand = np.column_stack([rng.uniform(150, 800, count), rng.uniform(150, 850, count),
+                            np.ones(count)])
+    n = len(poses) * resolution
+    zones = subset(cone, np.arange(n, dtype=np.intp), n, axial=True)
+    out = cone_integrate(zones, cand @ zones.rows, n, 50.0)
+    ref, signal, _miss, _depth = zone_returns(fine, cand[:, :2], 50.0, "axial")
+    return cand, out, ref, signal
 
 
 @pytest.mark.parametrize(("resolution", "pitch", "roll", "p90_mm", "max_mm"), [
@@ -32,16 +50,8 @@ def test_cone_model_is_the_limit_of_the_sampled_cone(resolution: int, pitch: flo
     # gave 0.39 mm p90 level at 4x4 and would fail here.
     rig = Rig.paper(resolution=resolution)
     poses = [replace(p, pitch_deg=pitch, roll_deg=roll) for p in rig.sensors]
-    cone = ConeModel.build(poses, resolution, 50.0)
-    fine = ZoneModel.concat([ZoneModel.build(p, resolution, 64, columns=False)
-                             for p in poses])
-    rng = np.random.default_rng(7)
-    cand = np.column_stack([rng.uniform(150, 800, 40), rng.uniform(150, 850, 40),
-                            np.ones(40)])
-    n = 2 * resolution
-    zones = subset(cone, np.arange(n, dtype=np.intp), n, axial=True)
-    pred, found, gap, range_mm = cone_integrate(zones, cand @ zones.rows, n, 50.0)
-    ref, signal, _miss, _depth = zone_returns(fine, cand[:, :2], 50.0, "axial")
+    cand, (pred, found, gap, range_mm), ref, signal = _against_sampled(
+        poses, resolution, UPRIGHT, 40, 7)
     hit = ~np.isnan(ref)
     both = found & hit
     strong = both & (signal > np.percentile(signal[both], 20))
@@ -86,16 +96,8 @@ def test_reversed_grids_predict_what_their_own_sampled_cone_does(
     layout = ZoneLayout.named(orientation, fov_scale)
     rig = Rig.paper(resolution=resolution)
     poses = [replace(p, roll_deg=roll) for p in rig.sensors]
-    cone = ConeModel.build(poses, resolution, 50.0, [layout, layout])
-    fine = ZoneModel.concat([ZoneModel.build(p, resolution, 64, layout=layout,
-                                             columns=False) for p in poses])
-    rng = np.random.default_rng(11)
-    cand = np.column_stack([rng.uniform(150, 800, 30), rng.uniform(150, 850, 30),
-                            np.ones(30)])
-    n = 2 * resolution
-    zones = subset(cone, np.arange(n, dtype=np.intp), n, axial=True)
-    pred, found, _gap, _rng = cone_integrate(zones, cand @ zones.rows, n, 50.0)
-    ref, signal, _miss, _depth = zone_returns(fine, cand[:, :2], 50.0, "axial")
+    _cand, (pred, found, _gap, _rng), ref, signal = _against_sampled(
+        poses, resolution, layout, 30, 11)
     both = found & ~np.isnan(ref)
     strong = both & (signal > np.percentile(signal[both], 20))
     err = np.abs(pred - ref)[strong]
