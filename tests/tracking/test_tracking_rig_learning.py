@@ -23,7 +23,7 @@ from drivers.sim.scene import Scene, SensorError
 from drivers.sim.targets import SimTarget
 from tracking.geometry import Rig
 from tracking.pipeline import Pipeline
-from tracking.rig_learning import LearnedRig
+from tracking.rig_learning import LearnedRig, LearnerConfig
 
 SPOTS = (("A", (700.0, 400.0)), ("B", (280.0, 450.0)), ("C", (600.0, 800.0)))
 """Off both sensors' axes (10-22 deg), so that each sensor's grid orientation shows."""
@@ -50,7 +50,8 @@ class Outcome:
 def run(*, errors: dict[str, SensorError] | None = None, physics: Physics = IDEAL,
         resolution: int = 64, radius_mm: float = 50.0, header_radius_mm: float = 50.0,
         extra: Sequence[SimTarget] = (), spots: Sequence[tuple[str, tuple[float, float]]]
-        = SPOTS, hold_s: float = HOLD_S, seed: int = 1) -> Outcome:
+        = SPOTS, hold_s: float = HOLD_S, seed: int = 1,
+        learner: LearnerConfig | None = None) -> Outcome:
     segments = [Segment(0.0, EMPTY_S, None, None)]
     t = EMPTY_S
     for label, xy in spots:
@@ -60,7 +61,7 @@ def run(*, errors: dict[str, SensorError] | None = None, physics: Physics = IDEA
     scene = Scene.paper_rig(targets=[target, *extra], sensor_errors=errors or {},
                             physics=physics, seed=seed)
     rig = Rig.paper(resolution=resolution, target_radius_mm=header_radius_mm)
-    pipe = Pipeline(rig)
+    pipe = Pipeline(rig, learner_config=learner)
     errs: dict[str, list[tuple[float, float]]] = {}
     sigmas_ok: list[bool] = []
     n_truth = n_valid = n_empty = n_fp = 0
@@ -249,3 +250,23 @@ def test_quality_falls_when_the_model_does_not_fit() -> None:
     good = mean_quality(IDEAL)
     bad = mean_quality(IDEAL.replace(distance_model="radial"))
     assert good > 0.6 and bad < 0.5 * good
+
+
+def test_refinement_over_stored_spots_finds_the_paper_rig() -> None:
+    # The paper's rig as fitted to its tables (brackets rolled 135 deg, yaws -2/+2 deg,
+    # module offsets -15/+15 mm, weak returns reading long): at one spot the sensors'
+    # excess difference trades against their yaws, four spots tell them apart, but only
+    # if what the first spots taught is still there. The online steps forget it and
+    # stop about 30 mm off; the batch refinement over the stored frames gets much closer.
+    errors = {"left": SensorError(yaw_deg=-2.0, range_offset_mm=-15.3, roll_deg=135.0),
+              "right": SensorError(yaw_deg=2.0, range_offset_mm=15.3, roll_deg=135.0)}
+    spots = (("P1", (330.0, 330.0)), ("P2", (660.0, 330.0)), ("P3", (660.0, 660.0)),
+             ("P4", (330.0, 660.0)))
+    kwargs = {"errors": errors, "physics": physics_preset("fitted"), "spots": spots,
+              "hold_s": 8.0, "seed": 3}
+    refined = run(**kwargs)  # type: ignore[arg-type]
+    online = run(learner=LearnerConfig(batch_refine=False), **kwargs)  # type: ignore[arg-type]
+    assert refined.settled_error_mm["P4"] < 18.0, refined.settled_error_mm
+    assert refined.settled_error_mm["P4"] < 0.6 * online.settled_error_mm["P4"], \
+        (refined.settled_error_mm, online.settled_error_mm)
+    assert refined.valid_fraction > 0.85
