@@ -645,8 +645,8 @@ class RigLearner:
         either end of its axis tell them apart, as the rows do for an upright sensor."""
         sid = self._ids[j]
         dist = background.distances(sid)
-        if dist is None or dist.shape[0] != self.rig.resolution:
-            return
+        if dist is None or dist.shape[0] != self.rig.resolution or self.rig.resolution == 16:
+            return  # (at 4x4 an end of the band is a zone or two: too few to tell)
         n = grid_size(self.rig.resolution)
         r, c = np.divmod(np.arange(n * n), n)
         a = math.radians(band)
@@ -838,8 +838,10 @@ class RigLearner:
                     # the rows run shows in how the target's own zones fit).
                     fitted += loss
                     fit_zones += ev.n
-                tried[excess] = total / max(zones, 1)
                 kept[excess] = fitted / max(fit_zones, 1)
+                # (at 4x4 a zone or two per row sees the target: the zones a fit leaves
+                # out say little: counting them put randomised rig 1 at 116 mm, not 38)
+                tried[excess] = total / max(zones, 1) if z != 16 else kept[excess]
                 return tried[excess]
 
             for e in ([0.0] if self.rig.resolution == 16 else []) + coarse.tolist():
