@@ -645,8 +645,11 @@ class RigLearner:
         either end of its axis tell them apart, as the rows do for an upright sensor."""
         sid = self._ids[j]
         dist = background.distances(sid)
-        if dist is None or dist.shape[0] != self.rig.resolution or self.rig.resolution == 16:
-            return  # (at 4x4 an end of the band is a zone or two: too few to tell)
+        if dist is None or dist.shape[0] != self.rig.resolution or self.rig.resolution == 16 \
+                or not self.learn_continuous:
+            # (at 4x4 an end of the band is a zone or two: too few to tell; a calibration
+            # searched the layouts at known spots, its choice stands)
+            return
         n = grid_size(self.rig.resolution)
         r, c = np.divmod(np.arange(n * n), n)
         a = math.radians(band)
