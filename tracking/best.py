@@ -56,6 +56,7 @@ from numpy.typing import NDArray
 
 from tracking.adjustment import RigAdjustment, SensorAdjustment, convention_factor
 from tracking.background import BackgroundModel
+from tracking.body import MIN_PERSON_RADIUS_MM, LegsModel
 from tracking.cone import ConeModel, ConeZones, cone_integrate
 from tracking.cone import subset as cone_subset
 from tracking.frames import VALID_STATUSES, TargetStatus, ZoneFrame
@@ -270,6 +271,15 @@ class BestConfig:
     """Mean ``ambient_per_spad`` (kcps/SPAD) above which ``ambient_degraded`` is flagged."""
     floor_z_mm: float | None = None
     """World z of the floor when known (calibration); it blocks sub-rays that reach it."""
+    legs: bool = True
+    """For a person-sized target (``target_radius_mm`` >= 100 mm) also fit two legs
+    (:mod:`tracking.body`) when both sensors see it ..."""
+    legs_cost_ratio: float = 1.0
+    """... and report them while their shape cost has recently been below this share of
+    the cylinder's (:func:`tracking.body.shape_cost`, a running geometric mean over about
+    twenty frames). Measured with the cylinder reported: on two legs the legs cost
+    0.73-0.77 times the cylinder over a walk, on the walk's 150 mm cylinder 1.1-1.7
+    times (the first few seconds, before the rig learner has settled, 0.85-1.0 both)."""
 
 
 class _Fit(NamedTuple):
@@ -439,6 +449,9 @@ class BestEstimator:
                  for p, lay in zip(rig.sensors, layouts, strict=True)])
             h = max(cfg.jacobian_step_mm, 3.0)
         self._h = h
+        self._legs = LegsModel(rig.sensors, z, layouts, rig.distance_model) \
+            if cfg.legs and radius >= MIN_PERSON_RADIUS_MM and len(rig.sensors) == 2 \
+            else None
         # [r0; r1; r2] (residuals at the point and the two forward differences) ->
         # [r0; dr/dx; dr/dy] in one product.
         self._jacobian = np.array([[1.0, 0.0, 0.0], [-1.0 / h, 1.0 / h, 0.0],
@@ -500,8 +513,18 @@ class BestEstimator:
         other = copy.copy(self)
         other.adjustment = adjustment
         other.last_fit = None
+        if self._legs is not None:  # its own shape preference: trial fits leave ours be
+            other._legs = copy.copy(self._legs)
         other._set_readings([adjustment.of(p.id) for p in self.rig.sensors])
         return other
+
+    def continue_from(self, previous: BestEstimator) -> None:
+        """Carry what ``previous`` knew about the target's shape (the two-leg model's
+        preference and last legs, :mod:`tracking.body`) over to this estimator, built for
+        a rig the learner changed: a rebuild must not send a person back to a cylinder."""
+        if self._legs is not None and previous._legs is not None \
+                and self._legs is not previous._legs:
+            self._legs.continue_from(previous._legs)
 
     # ------------------------------------------------------------------------------
     def _zone_set(self, zones: NDArray[np.intp], n: int) -> _Zones:
@@ -691,6 +714,23 @@ class BestEstimator:
             cov = (math.inf, math.inf, math.inf)
         return _Fit(x, y, cov, rn, np.abs(rn) >= cfg.tukey_c, chi2, res, basis[1:], w)
 
+    def _legs_fit(self, zs: _Zones, obs: FloatArray, sigma: FloatArray, free: FloatArray,
+                  cylinder: _Fit) -> _Fit | None:
+        """Two legs (:mod:`tracking.body`) fitted from the cylinder's position, as a
+        :class:`_Fit`, when they have explained the zones better in the recent frames
+        (``legs_cost_ratio``, :meth:`tracking.body.LegsModel.prefer`); None otherwise."""
+        assert self._legs is not None
+        cfg = self.config
+        n = zs.n
+        legs = self._legs.fit(zs.zones, n, obs, sigma, free, (cylinder.x, cylinder.y),
+                              tukey_c=cfg.tukey_c, empty_sigma_mm=cfg.empty_sigma_mm)
+        if not self._legs.prefer(legs, cylinder.residual_all, n, cfg.legs_cost_ratio,
+                                 cfg.tukey_c):
+            return None
+        return _Fit(legs.x, legs.y, legs.cov, legs.residual,
+                    np.abs(legs.residual) >= cfg.tukey_c, legs.chi2_reduced,
+                    legs.residual_all, legs.jacobian, legs.weight)
+
     def _polish(self, zs: _Zones, obs: FloatArray, inv_sigma: FloatArray,
                 free: FloatArray, x: float, y: float
                 ) -> tuple[float, float, FloatArray | None]:
@@ -860,6 +900,12 @@ class BestEstimator:
             fit = self._fit(zs, obs, sigma_used, free,
                             self._initial_guess(seen, centroids), False)
             n_out = int(np.count_nonzero(fit.outlier))
+        legs = False
+        if self._legs is not None and len(seen) == 2:
+            two = self._legs_fit(zs, obs, sigma_used, free, fit)
+            if two is not None:
+                fit, legs = two, True
+                n_out = int(np.count_nonzero(fit.outlier))
         outlier = fit.outlier
         code = sel.code
         if n_out:
@@ -881,7 +927,7 @@ class BestEstimator:
             code = np.where(code == USED, np.uint8(OUT_OF_FRAME), code)
             return RawEstimate(False, None, None, None, None, bool(missing), 0.0,
                                ("no_target", *base_flags), self._explain(code, resid, seen))
-        flags = base_flags
+        flags = (*base_flags, "two_legs") if legs else base_flags
         single = contributing < 2
         if single:
             flags = (*flags, "single_sensor")

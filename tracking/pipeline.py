@@ -189,8 +189,10 @@ class Pipeline:
                 adjustment.of(p.id).layout == self._best.adjustment.of(p.id).layout
                 for p in rig.sensors)
             # Only the readings' corrections changed: keep the geometry and its caches.
+            previous = self._best
             self._best = self._best.with_readings(adjustment) if same \
                 else BestEstimator(rig, self._best_config, adjustment)
+            self._best.continue_from(previous)
         z = None if not raw.valid or raw.x_mm is None or raw.y_mm is None \
             else (raw.x_mm, raw.y_mm)
         out = self.tracker.step(t_s, z, raw.covariance_mm2, raw.sigma_mm)
