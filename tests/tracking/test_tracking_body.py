@@ -48,8 +48,9 @@ def walk(scenario: str, seconds: float, seed: int = 1, physics: str = "fitted"
 
 
 def test_walking_person_on_two_legs_is_tracked_between_the_legs() -> None:
-    # One cylinder of the header's radius: 135 mm mean over this walk (all of it a bias
-    # away from the sensors); two legs: about 30.
+    # One cylinder of the header's radius: 137 mm mean over these 30 s (almost all of it
+    # a bias away from the sensors); two legs: 40 mean, 13 median (the first visit, close
+    # to a sensor and before the rig learner has settled, is the worst).
     errors, valid, flags = walk("walk-legs", 30.0)
     assert len(errors) > 100
     assert float(np.mean(errors)) < 45.0
