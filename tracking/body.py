@@ -55,6 +55,14 @@ SPACING_SIGMA_MM = 60.0
 SUBRAYS_PER_AXIS = 8
 """Sub-rays per zone axis: a 65 mm leg at 1 m is 7.5 degrees wide, one 8x8 zone; eight
 columns per zone keep the model's ripple below a millimetre or two."""
+MODEL_FLOOR_MM = 12.0
+"""Standard deviation added to each axis of the midpoint's covariance: what the model's
+assumptions (leg radius, no torso, no feet) put on a position whatever the noise (the
+nominal walk's median error with two legs is 13 mm). Without it the tracker gated a
+quarter of a walk's frames out as jumps and 2-sigma covered 0.42-0.77 of the valid ones
+on randomised rigs 1-3; with it 0.64-0.77, and 0.82-0.87 of the frames are valid instead
+of 0.70-0.81 (mean errors 37-62 mm either way); 20 mm gave more valid frames but larger
+errors."""
 _STARTS_DEG = (0.0, 60.0, 120.0)
 """Directions of ``v`` the fit starts from (besides the last frame's legs)."""
 _H = 1.0
@@ -222,7 +230,8 @@ class LegsModel:
         chi2 = float(w[:n] @ (rn * rn)) / max(kept - 4, 1)
         try:
             inv = np.linalg.inv(hess + np.eye(4) * 1e-9) * max(1.0, chi2)
-            cov = (float(inv[0, 0]), float(inv[0, 1]), float(inv[1, 1]))
+            floor = MODEL_FLOOR_MM * MODEL_FLOOR_MM
+            cov = (float(inv[0, 0]) + floor, float(inv[0, 1]), float(inv[1, 1]) + floor)
         except np.linalg.LinAlgError:
             cov = (math.inf, math.inf, math.inf)
         vx, vy = float(q[k, 2]), float(q[k, 3])
