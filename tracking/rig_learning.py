@@ -200,6 +200,11 @@ class LearnerConfig:
     refine_frame_weight: float = 0.5
     """Weight of one stored frame in the refinement's solution (the covariance keeps
     :attr:`frame_weight`: frames at one spot share their model errors)."""
+    refine_pitch: bool = False
+    """Pitch stays with the online steps too: in the refinements it ran to its 12 deg
+    bound on randomised rigs (trading against the excess through the rolled zones'
+    elevations) and told the user to set it; held, rigs 1 and 3 went 28 -> 21 and 58 ->
+    44 mm."""
     refine_sigma_bias_sd: float = 0.5
     """The refinement moves the sigma bias from the online steps' value only this far
     (prior sd): over a few dozen frames it trades against the range excess (weak returns
@@ -1050,7 +1055,10 @@ class RigLearner:
         w = cfg.refine_frame_weight
         cap = estimator.config.tukey_c
         # The convention mix stays with the online steps (its words come from them).
-        free = np.delete(np.arange(self._p), [self._p + _MIX])
+        held = [self._p + _MIX]
+        if not cfg.refine_pitch:
+            held += [_K * j + _PITCH for j in range(len(self._ids))]
+        free = np.delete(np.arange(self._p), held)
         fixed = np.setdiff1d(np.arange(self._p), free)
         theta = self._theta.copy()
         # The prior: the header's values, but the sigma bias around the online steps'.
@@ -1185,7 +1193,11 @@ class RigLearner:
             target = self._theta.copy()
         delta = np.clip(target - self._theta, -self._caps, self._caps)
         if self._refine_active:
-            delta[:_MIX] = 0.0  # the refinements own the per-sensor values
+            owned = np.zeros(self._p, bool)  # the refinements own the per-sensor values
+            owned[:_MIX] = True
+            if not cfg.refine_pitch:
+                owned[_PITCH:_K * len(self._ids):_K] = False
+            delta[owned] = 0.0
         self._theta = np.clip(self._theta + delta, self._lo, self._hi)
         self._info = self._prior_info + cfg.forget * (h - self._prior_info)
         self._hb[:] = 0.0
