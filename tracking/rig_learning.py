@@ -1263,7 +1263,12 @@ class RigLearner:
             cov = np.linalg.inv(self._info).astype(np.float64)
         except np.linalg.LinAlgError:
             cov = np.full((self._p, self._p), np.inf)
-        self._theta_cov = cov * self.config.uncertainty_inflation**2
+        # The inflation is for what the frames' correlated model errors make of the data's
+        # information; before any step there is only the prior, as stated (inflated, a
+        # still target's sigma jumped from 80 to 230 mm at the first learning frame and
+        # a zone let it go).
+        learned = self._steps > 0 or self._refine_active
+        self._theta_cov = cov * (self.config.uncertainty_inflation**2 if learned else 1.0)
         sd = np.sqrt(np.maximum(np.diag(cov), 0.0))
         applied = self._theta.copy()  # what the estimator uses
         for j in range(len(self._ids)):

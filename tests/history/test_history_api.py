@@ -31,6 +31,10 @@ def test_a_visit_is_recorded_as_events_positions_heatmap_and_occupancy(
     started = time.time()
     with zone_service(tmp_path, firmware, scene=scene,
                       zones=[zone("middle", MIDDLE, hold_s=0.3)]) as client:
+        # The visit starts once the empty scene is learned (a target that walks in while
+        # it is being learned is a tracking test's business: tests/tracking).
+        wait_for(client, lambda b: "learning_background" not in b["flags"] and b["seq"] > 25,
+                 "/api/position", 20)
         target.xy = (450.0, 550.0)
         wait_for(client, lambda b: b["zones"][0]["state"] == "occupied", "/api/zones", 20)
         time.sleep(4.0)
@@ -133,7 +137,8 @@ def test_a_full_disk_stops_history_but_never_tracking(tmp_path: Path, firmware: 
                       prepare=fill_the_disk) as client:
         health = history_ready(client, lambda h: h["state"] == "stopped")
         assert "full" in health["history"]["detail"]
-        first = client.get("/api/position").json()
+        # (no position until the empty scene is learned, 1.3 s after the start)
+        first = wait_for(client, lambda b: b["valid"], "/api/position", 20)
         time.sleep(1.0)
         later = client.get("/api/position").json()
         assert later["seq"] >= first["seq"] + 10 and later["valid"]
