@@ -1016,9 +1016,10 @@ class RigLearner:
         not seen before, or ``refine_every`` frames (fewer as the refinements go quiet)."""
         cfg = self.config
         due = cfg.refine_every * 2 ** min(self._refine_quiet, 3)
-        if self._refine_job is None and len(self._reservoir) >= cfg.refine_min_frames \
-                and self._reservoir.spread_mm >= cfg.refine_min_spread_mm \
-                and (self._new_place or self._refine_since >= due):
+        # (the spread, pairwise over the stored cells, last: only when one is due)
+        if self._refine_job is None and (self._new_place or self._refine_since >= due) \
+                and len(self._reservoir) >= cfg.refine_min_frames \
+                and self._reservoir.spread_mm >= cfg.refine_min_spread_mm:
             self._refine_since = 0
             self._new_place = False
             self._refine_job = self._refine(estimator, background)
