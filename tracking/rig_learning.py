@@ -201,10 +201,15 @@ class LearnerConfig:
     """Weight of one stored frame in the refinement's solution (the covariance keeps
     :attr:`frame_weight`: frames at one spot share their model errors)."""
     refine_pitch: bool = False
-    """Pitch stays with the online steps too: in the refinements it ran to its 12 deg
+    """Pitch stays with the online steps: in the refinements it ran to its 12 deg
     bound on randomised rigs (trading against the excess through the rolled zones'
     elevations) and told the user to set it; held, rigs 1 and 3 went 28 -> 21 and 58 ->
     44 mm."""
+    refine_mix: bool = True
+    """The refinements own the convention mix too: the bootstrap decides it from a few
+    frames at the first spot, where it trades against the excess; the online steps left
+    a radial rig (randomised rig 2) at mix 0.04 with a 40 mm too large excess and 50 mm
+    errors, refined it goes to 0.85 and 23 mm (rigs 1-6: 42.1 -> 39.9 mm)."""
     refine_sigma_bias_sd: float = 0.5
     """The refinement moves the sigma bias from the online steps' value only this far
     (prior sd): over a few dozen frames it trades against the range excess (weak returns
@@ -1055,8 +1060,8 @@ class RigLearner:
         background = copy.deepcopy(background)
         w = cfg.refine_frame_weight
         cap = estimator.config.tukey_c
-        # The convention mix stays with the online steps (its words come from them).
-        held = [self._p + _MIX]
+        # (the words about the distance convention still come from the online steps)
+        held = [] if cfg.refine_mix else [self._p + _MIX]
         if not cfg.refine_pitch:
             held += [_K * j + _PITCH for j in range(len(self._ids))]
         free = np.delete(np.arange(self._p), held)
@@ -1196,6 +1201,7 @@ class RigLearner:
         if self._refine_active:
             owned = np.zeros(self._p, bool)  # the refinements own the per-sensor values
             owned[:_MIX] = True
+            owned[_MIX] = cfg.refine_mix
             if not cfg.refine_pitch:
                 owned[_PITCH:_K * len(self._ids):_K] = False
             delta[owned] = 0.0
