@@ -684,10 +684,15 @@ class RigLearner:
         self._rows_evidence[j] = ("reversed" if reverse else "normal",
                                   f"its {'top' if reverse else 'bottom'} end sees the floor: "
                                   f"{where}")
-        if self._rows_reversed[j] != reverse or self._cols_reversed[j] != reverse:
-            # A rolled sensor is turned, never mirrored: rows and columns together.
-            self._rows_reversed[j] = self._cols_reversed[j] = reverse
-            self._cols_assumed[j] = not self._cols_done[j]
+        # With the roll the band gives each layout (:meth:`_snapshot`), reversed rows turn
+        # a rolled sensor's vertical over and keep its horizontal, as for an upright one;
+        # reversed columns do the reverse. So the floor sets the rows, the column test the
+        # columns, and together they tell a mirrored sensor from a turned one.
+        self._rows_reversed[j] = reverse
+        if not self._cols_done[j] and self._cols_reversed[j] != reverse:
+            # Until the column test decides, take the common case: turned, not mirrored.
+            self._cols_reversed[j] = reverse
+            self._cols_assumed[j] = True
 
     # --- discrete: columns from the two sensors' agreement -------------------------------
     def _columns_open(self, t_s: float) -> bool:
@@ -785,6 +790,7 @@ class RigLearner:
         changed_rows = variants[pick][0]
         if changed_rows is not None:
             self._rows_reversed[changed_rows] = not self._rows_reversed[changed_rows]
+            self._col_samples.clear()
             self._rows_evidence[changed_rows] = (
                 "normal" if not self._rows_reversed[changed_rows] else "reversed",
                 f"its rows fit the target {results[0][0] / cost:.1f}x better this way")
@@ -1255,6 +1261,9 @@ class RigLearner:
         meaningless (the other sensor's values compensated for it too): start over."""
         self._quiet_steps = 0
         self._refine_job = None  # linearised under the old layout: worthless now
+        # The column samples are single fits under the old layout: where they put the
+        # target, and its mirror image, mean something else now.
+        self._col_samples.clear()
         self._refine_quiet = 0
         self._applied_yaw = [0.0] * len(self._ids)
         self._theta[:] = 0.0
@@ -1281,9 +1290,6 @@ class RigLearner:
         for j in range(len(self._ids)):
             band = self._band[j]
             if band is not None:
-                # A sensor rolled by 45 or 135 deg is turned, not mirrored: its grid runs
-                # either as it is or turned by 180 deg with it (the rows follow the columns).
-                self._rows_reversed[j] = self._cols_reversed[j]
                 # A roll r shows a vertical target at -r in an upright grid; a mirror-like
                 # layout (one axis reversed) turns the chip's angle round, a 180 deg one
                 # (both) keeps it.

@@ -21,7 +21,8 @@ from drivers.sim.motion import Schedule, Segment, Still
 from drivers.sim.physics import Physics, physics_preset
 from drivers.sim.scene import Scene, SensorError
 from drivers.sim.targets import SimTarget
-from tracking.geometry import Rig
+from tracking.geometry import Rig, local_axial_rays, rotation_matrix
+from tracking.layout import ZoneLayout
 from tracking.pipeline import Pipeline
 from tracking.rig_learning import LearnedRig, LearnerConfig
 
@@ -130,6 +131,35 @@ def test_sensor_rolled_45_degrees_is_found() -> None:
     assert out.learned.sensors["right"].roll_deg == pytest.approx(45.0)
     assert any("rolled by +45 deg" in m and "set roll_deg = 45" in m for m in out.messages)
     assert out.worst_mm < 22.0, out.settled_error_mm
+
+
+def _zone_directions(layout: ZoneLayout, roll_deg: float) -> np.ndarray:
+    """Each chip zone's centre ray (forward, left, up) of a level sensor with this layout
+    and roll."""
+    az, el, _half = layout.angles_deg(64)
+    rays = local_axial_rays(az, el)
+    rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+    return rays @ rotation_matrix(0.0, 0.0, roll_deg).T
+
+
+@pytest.mark.parametrize("mirrored", [False, True])
+def test_rolled_sensor_is_told_mirrored_or_turned(mirrored: bool) -> None:
+    # Rolled by 135 deg, a vertical target shows as the same diagonal band in a mirrored
+    # chip as in a turned one: the floor at the band's ends says which way is up, the
+    # two sensors' agreement which way is left, and together the zone rays are right.
+    out = run(errors={"right": SensorError(roll_deg=135.0, mirrored=mirrored)})
+    s = out.learned.sensors["right"]
+    assert (s.layout.rows_reversed != s.layout.columns_reversed) == mirrored
+    truth = _zone_directions(ZoneLayout(columns_reversed=mirrored), 135.0)
+    learned = _zone_directions(s.layout, s.roll_deg)
+    worst = np.degrees(np.arccos(np.clip(np.sum(truth * learned, axis=1), -1.0, 1.0))).max()
+    assert worst < 1.0
+    said = [m for m in out.messages if m.startswith("sensor right looks rolled")]
+    assert said and ("mirrored = true" in said[0]) == mirrored
+    # (a mirrored sensor's columns are found during the first spot)
+    assert max(out.settled_error_mm["B"], out.settled_error_mm["C"]) < 25.0, \
+        out.settled_error_mm
+    assert out.valid_fraction > 0.9  # (0.70 when the mirrored one was taken as turned)
 
 
 def test_radial_distances_are_recognised() -> None:
