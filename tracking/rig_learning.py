@@ -639,6 +639,10 @@ class RigLearner:
             self._band_evidence[j] = (
                 f"the target shows as a band {band:+.0f} deg from vertical in its zones in "
                 f"{sil.diagonal[best]} of {sil.frames} frames, upright in {sil.upright}")
+            # A column decision taken under the wrong roll compared single fits through
+            # the wrong zone directions: the test runs again.
+            self._cols_done[j] = False
+            self._cols_ratio[j] = None
             self._floor_along_band(j, band, background)
             self._reset_sensor(j)
             # The bootstrap's excess and convention were fitted with the wrong zone
@@ -1122,7 +1126,9 @@ class RigLearner:
         if best is None:
             return
         _score, theta, h = best
-        moved = bool((np.abs(theta - self._theta) > self._resolution).any())
+        # The held values moved with the online steps while this ran: theirs stand.
+        theta[fixed] = self._theta[fixed]
+        moved = bool((np.abs(theta - self._theta) > self._resolution)[free].any())
         self._refine_quiet = 0 if moved else self._refine_quiet + 1
         self._quiet_steps = self._refine_quiet
         self._theta = theta
