@@ -36,6 +36,16 @@ bottom. For an 8x8 sensor, seen from behind::
 rig with a target in one corner of the view; ``tof-tracker calibrate`` reports residuals
 that expose a wrong mirroring.
 
+A chip that reports its columns the other way (a different lens or breakout, a driver that
+prints rows reversed) is ``mirrored``: its pose says so (``SensorPose.mirrored``, the
+configuration's and the recording header's ``mirrored``), and zone ``k`` then looks at
+azimuth ``-az`` of the table above, before ``roll_deg`` turns the grid.
+:func:`zone_rays_world` and :func:`zone_points_mm` honour it. The ``best`` estimator reads
+a pose's zone directions through a :class:`tracking.layout.ZoneLayout` instead (the
+pipeline turns ``mirrored`` into ``ZoneLayout(columns_reversed=True)``,
+:func:`tracking.layout.header_layout`), so that the rig learner and a calibration can
+change it; the paper's estimators use no zone direction.
+
 Distance model
 --------------
 ST states that ``distance_mm`` is measured along the optical axis (the "adjacent side"),
@@ -76,6 +86,9 @@ class SensorPose:
     yaw_deg: float = 45.0
     pitch_deg: float = 0.0
     roll_deg: float = 0.0
+    mirrored: bool = False
+    """The chip's zone columns run the other way (a mirrored image): zone ``(row, col)``
+    looks where an upright chip's ``(row, N - 1 - col)`` does, before ``roll_deg``."""
 
     @property
     def position_mm(self) -> FloatArray:
@@ -144,9 +157,17 @@ def local_axial_rays(az_deg: FloatArray, el_deg: FloatArray) -> FloatArray:
     return np.stack([np.ones_like(az), np.tan(az), np.tan(el)], axis=-1)
 
 
-def zone_rays_world(pose: SensorPose, resolution: int) -> FloatArray:
-    """Unit direction of every zone's centre ray in the world frame, shape (resolution, 3)."""
+def pose_zone_angles_deg(pose: SensorPose, resolution: int) -> tuple[FloatArray, FloatArray]:
+    """Like :func:`zone_angles_deg` for this pose's chip: azimuths negated when it is
+    ``mirrored`` (in the sensor frame, before its roll)."""
     az, el = zone_angles_deg(resolution)
+    return (-az if pose.mirrored else az), el
+
+
+def zone_rays_world(pose: SensorPose, resolution: int) -> FloatArray:
+    """Unit direction of every zone's centre ray in the world frame, shape (resolution, 3)
+    (``pose.mirrored`` honoured)."""
+    az, el = pose_zone_angles_deg(pose, resolution)
     rays = local_axial_rays(az, el)
     rays /= np.linalg.norm(rays, axis=-1, keepdims=True)
     return rays @ pose.rotation().T
@@ -180,13 +201,14 @@ def zone_points_mm(
 
     ``distance_mm`` has shape (resolution,). Under ``axial`` the distance is the forward
     component (ST's convention), under ``radial`` the length along the ray.
+    ``pose.mirrored`` is honoured.
     """
     distance_mm = np.asarray(distance_mm, dtype=np.float64)
     if distance_mm.shape != (resolution,):
         raise ValueError(
             f"distance_mm has shape {distance_mm.shape}, expected ({resolution},)"
         )
-    az, el = zone_angles_deg(resolution)
+    az, el = pose_zone_angles_deg(pose, resolution)
     rays = local_axial_rays(az, el)
     if distance_model == "radial":
         rays = rays / np.linalg.norm(rays, axis=-1, keepdims=True)

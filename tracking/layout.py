@@ -9,6 +9,14 @@ alternatives, and :mod:`tracking.rig_learning` and ``tof-tracker calibrate`` tes
 against the data. ``fov_scale`` stretches the zones' angles (a chip whose field of view is
 a few degrees off ST's 60 deg).
 
+The configuration (and a recording's header) says ``mirrored = true`` for a chip whose
+columns run the other way; the grid is mirrored first, then turned by ``roll_deg``. A
+roll of 180 deg reverses rows and columns, so the four layouts are, in those settings:
+``upright`` (roll r, not mirrored), ``upside_down`` (r + 180, not mirrored), ``mirrored``
+(r, mirrored), ``flipped`` (rows reversed: r + 180, mirrored). :func:`header_layout` turns
+the setting into the layout the pipeline starts from, :func:`header_setting` a layout back
+into the setting, and :func:`advice` says what to change.
+
 A :class:`ZoneLayout` maps chip zone ``k`` to the upright zone whose direction it has:
 ``permutation(resolution)[k]``. The estimator reads its per-zone constants through it, so
 applying a layout costs nothing per frame.
@@ -33,14 +41,13 @@ ORIENTATIONS = ("upright", "upside_down", "mirrored", "flipped")
 _FLAGS = {"upright": (False, False), "upside_down": (True, True),
           "mirrored": (False, True), "flipped": (True, False)}
 
-ADVICE = {
-    "upright": "nothing to change",
-    "upside_down": "set roll_deg = 180",
-    "mirrored": "its zone columns run the other way (mirrored image): set "
-                "mirrored = true",
-    "flipped": "its zone rows run the other way: set roll_deg = 180 and mirrored = true",
+MEANING = {
+    "upright": "",
+    "upside_down": "",
+    "mirrored": "its zone columns run the other way (mirrored image)",
+    "flipped": "its zone rows run the other way",
 }
-"""What a user changes in the configuration for each orientation."""
+"""What each orientation means for the chip's grid, in words (empty: nothing to explain)."""
 
 
 @dataclass(frozen=True)
@@ -102,3 +109,52 @@ def _permutation(resolution: int, rows: bool, cols: bool) -> NDArray[np.intp]:
 
 
 UPRIGHT = ZoneLayout()
+
+
+def header_layout(mirrored: bool) -> ZoneLayout:
+    """The layout a sensor's ``mirrored`` setting states (its roll stays in the pose)."""
+    return ZoneLayout(columns_reversed=bool(mirrored))
+
+
+def wrap_deg(angle: float) -> float:
+    """An angle in (-180, 180] degrees (the configuration's range for ``roll_deg``)."""
+    return 180.0 - (180.0 - angle) % 360.0
+
+
+def header_setting(layout: ZoneLayout, roll_deg: float) -> tuple[float, bool]:
+    """The ``(roll_deg, mirrored)`` whose pose gives the zone directions of ``layout``
+    turned by ``roll_deg``: a layout with its rows reversed carries a 180 deg turn, one
+    with exactly one axis reversed a mirror (fov_scale is not a setting)."""
+    mirrored = layout.rows_reversed != layout.columns_reversed
+    return wrap_deg(roll_deg + (180.0 if layout.rows_reversed else 0.0)), mirrored
+
+
+def _deg(value: float) -> str:
+    text = f"{value:.1f}"
+    return text[:-2] if text.endswith(".0") else text
+
+
+def advice(layout: ZoneLayout, roll_deg: float, header_roll_deg: float,
+           header_mirrored: bool) -> str | None:
+    """What to set so that a sensor configured with ``header_roll_deg`` and
+    ``header_mirrored`` gets ``layout`` turned by ``roll_deg`` (e.g. ``"set roll_deg = 180
+    and mirrored = true"``), or None when its setting already does."""
+    roll, mirrored = header_setting(layout, roll_deg)
+    changes = []
+    if abs(wrap_deg(roll - header_roll_deg)) > 0.05:
+        changes.append(f"roll_deg = {_deg(roll)}")
+    if mirrored != bool(header_mirrored):
+        changes.append(f"mirrored = {'true' if mirrored else 'false'}")
+    return "set " + " and ".join(changes) if changes else None
+
+
+def _explained(name: str, change: str | None) -> str:
+    what = MEANING[name]
+    return f"{what}: {change}" if what and change else change or "nothing to change"
+
+
+ADVICE = {name: _explained(name, advice(ZoneLayout.named(name), 0.0, 0.0, False))
+          for name in ORIENTATIONS}
+"""What a user changes in the configuration for each orientation, for a sensor configured
+with roll 0 and not mirrored (:func:`advice` says it for any setting): e.g. ``flipped``:
+"its zone rows run the other way: set roll_deg = 180 and mirrored = true"."""

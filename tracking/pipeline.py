@@ -5,6 +5,15 @@ paper's published program as it ran (:mod:`tracking.paper_program`), raw too. ``
 frames with the calibration, learns the background online unless one was captured, runs the
 ``best`` estimator and then the Kalman tracker; the result's ``x_mm``/``y_mm`` are the
 tracker's, ``raw_x_mm``/``raw_y_mm`` the estimator's for this frame.
+
+A sensor whose pose says ``mirrored`` (the configuration's or the header's): without a
+calibration, ``best`` and the rig learner start from ``ZoneLayout(columns_reversed=True)``
+for it (:func:`tracking.layout.header_layout`), and the learner tests the orientation from
+there. A calibration's orientation is absolute (the way the chip's grid runs against ST's
+order, whatever the header's ``mirrored``; :func:`tracking.calibration.choose_orientations`
+searched it at known spots) and stands as it is. ``paper`` and ``paper-program`` reproduce
+the paper: they use the sensors' smallest distances, never a zone's direction, and ignore
+``mirrored``.
 """
 
 from __future__ import annotations
@@ -16,11 +25,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from tracking import best, paper
+from tracking.adjustment import RigAdjustment, SensorAdjustment
 from tracking.background import BackgroundModel
 from tracking.best import OUTLIER, USED, BestConfig, BestEstimator, FitEvidence
 from tracking.calibration import Calibration
 from tracking.frames import ZoneFrame
 from tracking.geometry import Rig
+from tracking.layout import header_layout
 from tracking.paper_program import PaperProgram
 from tracking.plausibility import OutputGuard, PlausibilityConfig
 from tracking.result import TrackResult
@@ -28,6 +39,21 @@ from tracking.rig_learning import LearnedRig, LearnerConfig, RigLearner
 from tracking.tracker import Tracker, TrackerConfig
 
 ESTIMATORS = ("paper", "paper-program", "best")
+
+
+def start_adjustment(rig: Rig, calibration: Calibration | None = None
+                     ) -> RigAdjustment | None:
+    """The layouts ``best`` starts from: a calibration's orientation for each sensor it
+    holds, else the header's (columns reversed for a ``mirrored`` sensor); None when all
+    are upright without a calibration."""
+    held = calibration.adjustment() if calibration is not None else RigAdjustment()
+    layouts = dict(held.sensors)
+    for p in rig.sensors:
+        if p.id not in layouts and p.mirrored:
+            layouts[p.id] = SensorAdjustment(header_layout(True))
+    if calibration is None and not layouts:
+        return None
+    return RigAdjustment(layouts)
 
 
 def _explains(fit: FitEvidence) -> bool:
@@ -52,7 +78,7 @@ class Pipeline:
         # A captured (or stored) model stays as it is; an empty one learns online.
         self.learn_online = learn_online and not self.background.sensors
         self._best_config = best_config
-        adjustment = calibration.adjustment() if calibration is not None else None
+        adjustment = start_adjustment(rig, calibration)
         self._best = BestEstimator(self.rig, best_config, adjustment)
         # The rig learner checks the rig against the scene; with a calibration the fitted
         # values stand and only the discrete checks (orientation, convention) run.

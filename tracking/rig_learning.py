@@ -64,7 +64,7 @@ from tracking.best import OUTLIER, USED, BestEstimator, FitEvidence
 from tracking.frame_reservoir import FrameReservoir
 from tracking.frames import ZoneFrame
 from tracking.geometry import FOV_DEG, Rig, grid_size
-from tracking.layout import ADVICE, UPRIGHT, ZoneLayout
+from tracking.layout import MEANING, UPRIGHT, ZoneLayout, advice, header_setting
 
 FloatArray = NDArray[np.float64]
 
@@ -684,9 +684,12 @@ class RigLearner:
         self._rows_evidence[j] = ("reversed" if reverse else "normal",
                                   f"its {'top' if reverse else 'bottom'} end sees the floor: "
                                   f"{where}")
-        if self._rows_reversed[j] != reverse or self._cols_reversed[j] != reverse:
-            # A rolled sensor is turned, never mirrored: rows and columns together.
-            self._rows_reversed[j] = self._cols_reversed[j] = reverse
+        if self._rows_reversed[j] != reverse \
+                or self._cols_reversed[j] != (reverse != self.rig.sensors[j].mirrored):
+            # A rolled sensor is turned, never mirrored (beyond its header's ``mirrored``):
+            # rows and columns together.
+            self._rows_reversed[j] = reverse
+            self._cols_reversed[j] = reverse != self.rig.sensors[j].mirrored
             self._cols_assumed[j] = not self._cols_done[j]
 
     # --- discrete: columns from the two sensors' agreement -------------------------------
@@ -1281,9 +1284,10 @@ class RigLearner:
         for j in range(len(self._ids)):
             band = self._band[j]
             if band is not None:
-                # A sensor rolled by 45 or 135 deg is turned, not mirrored: its grid runs
-                # either as it is or turned by 180 deg with it (the rows follow the columns).
-                self._rows_reversed[j] = self._cols_reversed[j]
+                # A sensor rolled by 45 or 135 deg is turned, not mirrored (beyond what its
+                # header's ``mirrored`` says): its grid runs either as it is or turned by
+                # 180 deg with it (the rows follow the columns).
+                self._rows_reversed[j] = self._cols_reversed[j] != self.rig.sensors[j].mirrored
                 # A roll r shows a vertical target at -r in an upright grid; a mirror-like
                 # layout (one axis reversed) turns the chip's angle round, a 180 deg one
                 # (both) keeps it.
@@ -1323,24 +1327,30 @@ class RigLearner:
                           float(sd[_BIAS]), state)
 
     def _roll_finding(self, j: int) -> str | None:
-        """The sentence about a sensor rolled by 45 deg (with its layout's 180), or None."""
+        """The sentence about a sensor rolled by 45 deg (with its layout's 180 and mirror),
+        or None (no band, or the header already says so)."""
         if self._band[j] is None:
             return None
+        pose = self.rig.sensors[j]
         layout = ZoneLayout(self._rows_reversed[j], self._cols_reversed[j])
-        total = self.rig.sensors[j].roll_deg + self._roll[j] \
-            + (180.0 if layout.orientation == "upside_down" else 0.0)
-        total = (total + 180.0) % 360.0 - 180.0
-        extra = " and mirrored = true" if layout.orientation in ("mirrored", "flipped") else ""
+        total, _mirrored = header_setting(layout, pose.roll_deg + self._roll[j])
+        change = advice(layout, pose.roll_deg + self._roll[j], pose.roll_deg, pose.mirrored)
+        if change is None:
+            return None
         return (f"sensor {self._ids[j]} looks rolled by {total:+.0f} deg "
-                f"({self._band_evidence[j]}): set roll_deg = {total:.0f}{extra}")
+                f"({self._band_evidence[j]}): {change}")
 
     def _orientation_finding(self, j: int) -> str | None:
-        """The sentence about sensor ``j``'s zone grid, or None when it looks upright."""
-        name = ZoneLayout(self._rows_reversed[j], self._cols_reversed[j]).orientation
-        if name == "upright":
+        """The sentence about sensor ``j``'s zone grid, or None when it runs as the header
+        says (its ``mirrored`` and ``roll_deg``)."""
+        pose = self.rig.sensors[j]
+        layout = ZoneLayout(self._rows_reversed[j], self._cols_reversed[j])
+        name = layout.orientation
+        change = advice(layout, pose.roll_deg, pose.roll_deg, pose.mirrored)
+        if change is None:
             return None
         evidence = self._rows_evidence[j]
-        if self._cols_assumed[j] and evidence is not None:
+        if self._cols_assumed[j] and not self._cols_done[j] and evidence is not None:
             return (f"sensor {self._ids[j]} looks turned over ({evidence[1]}); which way "
                     "its columns run is checked on the target")
         ratio = self._cols_ratio[j]
@@ -1348,11 +1358,13 @@ class RigLearner:
         evidence = self._rows_evidence[j]
         if evidence is not None:
             why.append(evidence[1])
-        elif name in ("upside_down", "mirrored"):
-            why.append("a mirrored image would fit the target as well, and the empty scene "
-                       "does not show which way is up")
+        elif layout.columns_reversed != pose.mirrored:
+            why.append(f"{'an image not mirrored' if pose.mirrored else 'a mirrored image'}"
+                       " would fit the target as well, and the empty scene does not show "
+                       "which way is up")
+        what = MEANING[name]
         return (f"sensor {self._ids[j]} looks mounted {name.replace('_', ' ')} "
-                f"({'; '.join(why)}): {ADVICE[name]}")
+                f"({'; '.join(why)}): {what + ': ' if what else ''}{change}")
 
     @property
     def covariance(self) -> FloatArray:
