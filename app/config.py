@@ -77,6 +77,10 @@ class SensorConfig(BaseModel):
     yaw_deg: float = Field(45.0, ge=-360, le=360)
     pitch_deg: float = Field(0.0, ge=-90, le=90)
     roll_deg: float = Field(0.0, ge=-180, le=180)
+    mirrored: bool = Field(
+        False, strict=True, description="the chip's zone columns run the other way, as "
+        "with a mirrored image; applied before roll_deg (roll_deg = 180 with mirrored = "
+        "true: its rows run the other way)")
 
     @field_validator("id")
     @classmethod
@@ -102,7 +106,7 @@ class SensorConfig(BaseModel):
     def pose(self) -> SensorPose:
         """This sensor's pose for the tracking."""
         return SensorPose(self.id, self.x_mm, self.y_mm, self.z_mm,
-                          self.yaw_deg, self.pitch_deg, self.roll_deg)
+                          self.yaw_deg, self.pitch_deg, self.roll_deg, self.mirrored)
 
 
 def paper_sensors(baseline_mm: float = 940.0) -> list[SensorConfig]:

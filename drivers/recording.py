@@ -87,7 +87,8 @@ class RecordingHeader:
             "type": "header", "format": FORMAT_NAME, "version": self.version,
             "resolution": self.resolution, "ranging_hz": _plain(self.ranging_hz),
             "target_radius_mm": _plain(self.target_radius_mm),
-            "sensors": [{"id": s.id, **{k: _plain(getattr(s, k)) for k in _POSE_FIELDS}}
+            "sensors": [{"id": s.id, **{k: _plain(getattr(s, k)) for k in _POSE_FIELDS},
+                         **({"mirrored": True} if s.mirrored else {})}
                         for s in self.sensors],
             "meta": self.meta,
         }
@@ -230,7 +231,11 @@ def _parse_header(obj: Any, line: int) -> RecordingHeader:
                                  f"{where}id")
         values = {k: (_number(raw, k, line, where=where) if k in raw or k in
                       _REQUIRED_POSE_FIELDS else 0.0) for k in _POSE_FIELDS}
-        sensors.append(SensorPose(sid, **values))
+        mirrored = raw.get("mirrored", False)
+        if not isinstance(mirrored, bool):
+            raise RecordingError(line, f"{where}mirrored must be true or false, got "
+                                 f"{mirrored!r}", f"{where}mirrored")
+        sensors.append(SensorPose(sid, **values, mirrored=mirrored))
     ids = [s.id for s in sensors]
     if len(set(ids)) != len(ids):
         raise RecordingError(line, f"sensors: ids must be unique, got {ids}", "sensors")

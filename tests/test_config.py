@@ -123,3 +123,33 @@ def test_config_show_names_sources(monkeypatch: pytest.MonkeyPatch, capsys, tmp_
     out = capsys.readouterr().out
     assert 'estimator = "paper"  # environment' in out
     assert "port = 9001  # command line" in out
+
+
+def test_mirrored_sensor_setting_reaches_the_pose(tmp_path: Path):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[[sensors]]\nid = "left"\nbus = 1\nmirrored = true\n'
+                   '[[sensors]]\nid = "right"\nbus = 0\nx_mm = 940\nyaw_deg = 135\n')
+    settings = load_settings({}, config_file=cfg, use_env=False).settings
+    assert [s.pose().mirrored for s in settings.sensors] == [True, False]
+    assert settings.rig().sensors[0].mirrored
+
+
+def test_mirrored_that_is_not_a_boolean_is_a_config_error(tmp_path: Path):
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[[sensors]]\nid = "left"\nbus = 1\nmirrored = "yes"\n'
+                   '[[sensors]]\nid = "right"\nbus = 0\nx_mm = 940\nyaw_deg = 135\n')
+    with pytest.raises(ConfigError) as info:
+        load_settings({}, config_file=cfg, use_env=False)
+    # Strict: pydantic would otherwise take the string "yes" for true.
+    assert info.value.problems == [
+        f"sensors[left].mirrored = 'yes': must be a valid boolean (from {cfg})"]
+
+
+def test_mirrored_is_shown_to_clients_and_the_3d_scene(tmp_path: Path):
+    from app.web.serialize import rig_info
+
+    cfg = tmp_path / "c.toml"
+    cfg.write_text('[[sensors]]\nid = "left"\nbus = 1\nmirrored = true\n'
+                   '[[sensors]]\nid = "right"\nbus = 0\nx_mm = 940\nyaw_deg = 135\n')
+    rig = load_settings({}, config_file=cfg, use_env=False).settings.rig()
+    assert [s["mirrored"] for s in rig_info(rig)["sensors"]] == [True, False]

@@ -408,6 +408,12 @@ def choose_orientations(rig: Rig, frames: Sequence[ZoneFrame],
     put the target at the mirror image and fit far worse when it is wrong; reversed rows
     only change which zones look below the horizon, so the header's rows stay unless the
     others fit ``ratio`` times better.
+
+    The orientations are absolute: the way the chip's grid runs against ST's order
+    (:mod:`tracking.geometry`), whatever the header's ``mirrored`` says, so a calibration
+    keeps its meaning when the header is corrected, and the pipeline uses it as it is.
+    The header's ``mirrored`` only decides which layout of a pair stands when the spots
+    cannot tell (mirrored instead of upright, flipped instead of upside down).
     """
     choice: dict[str, str] = {}
     rms: dict[str, dict[str, float]] = {}
@@ -440,17 +446,20 @@ def choose_orientations(rig: Rig, frames: Sequence[ZoneFrame],
                 for v in per_spot.values()])) + 1.0
         rms[pose.id] = scores
         # Columns first: each pair of layouts shares its columns; within a pair the
-        # header's rows (upright) or roll 180 (upside down) stand unless the other fits
-        # several times better.
-        plain = min(("upright", "flipped"), key=lambda n: scores[n])
-        turned = min(("upside_down", "mirrored"), key=lambda n: scores[n])
+        # header's layout (upright, or mirrored when its ``mirrored`` says so) or the
+        # header's turned by 180 deg (upside down; flipped for a mirrored header) stands
+        # unless the other fits several times better.
+        header, header_turned, alt, alt_turned = \
+            ("mirrored", "flipped", "upright", "upside_down") if pose.mirrored \
+            else ("upright", "upside_down", "mirrored", "flipped")
+        plain = min((header, alt_turned), key=lambda n: scores[n])
+        turned = min((header_turned, alt), key=lambda n: scores[n])
         if scores[turned] * ratio <= scores[plain]:
             other = plain
-            pick = "mirrored" if scores["mirrored"] * ratio <= scores["upside_down"] \
-                else "upside_down"
+            pick = alt if scores[alt] * ratio <= scores[header_turned] else header_turned
         else:
             other = turned
-            pick = "flipped" if scores["flipped"] * ratio <= scores["upright"] else "upright"
+            pick = alt_turned if scores[alt_turned] * ratio <= scores[header] else header
         choice[pose.id] = pick
         ratios[pose.id] = scores[other] / scores[pick] if math.isfinite(scores[other]) \
             else math.inf

@@ -139,7 +139,8 @@ def _replay_setup(args: argparse.Namespace, loaded: LoadedSettings) -> tuple[Set
         integration_time_ms=min(loaded.settings.integration_time_ms,
                                 int(1000 / max(1, round(header.ranging_hz)))),
         sensors=[{"id": s.id, "bus": n, "x_mm": s.x_mm, "y_mm": s.y_mm, "z_mm": s.z_mm,
-                  "yaw_deg": s.yaw_deg, "pitch_deg": s.pitch_deg, "roll_deg": s.roll_deg}
+                  "yaw_deg": s.yaw_deg, "pitch_deg": s.pitch_deg, "roll_deg": s.roll_deg,
+                  "mirrored": s.mirrored}
                  for n, s in enumerate(header.sensors)],
     )
     base.pop("baseline_mm", None)

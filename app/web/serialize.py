@@ -222,7 +222,8 @@ def rig_info(rig: Rig) -> dict[str, Any]:
         "zone_azimuth_deg": [round(float(v), 3) for v in az],
         "zone_elevation_deg": [round(float(v), 3) for v in el],
         "sensors": [{"id": s.id, "x_mm": s.x_mm, "y_mm": s.y_mm, "z_mm": s.z_mm,
-                     "yaw_deg": s.yaw_deg, "pitch_deg": s.pitch_deg, "roll_deg": s.roll_deg}
+                     "yaw_deg": s.yaw_deg, "pitch_deg": s.pitch_deg, "roll_deg": s.roll_deg,
+                     "mirrored": s.mirrored}
                     for s in rig.sensors],
     }
 

@@ -248,7 +248,8 @@ class SensorError:
     * ``roll_deg`` 180 is a sensor mounted upside down; +-45 a bracket that turns one of the
       zone grid's diagonals level.
     * ``mirrored``: the zone grid's columns are reversed against the nominal order (a module
-      seen through the other side, or a zone order the driver has wrong).
+      seen through the other side, or a zone order the driver has wrong); a nominal pose
+      that says ``mirrored`` is rendered mirrored, and this error undoes it.
     * ``fov_deg``: the field of view this module really splits into zones (None: the scene's
       physics, 60 by default).
     * ``zone_bias_mm``: the spread (1 sigma) of a fixed per-zone range bias, drawn once per
@@ -525,7 +526,7 @@ class Scene:
         fov = self.physics.fov_deg if error.fov_deg is None else error.fov_deg
         # Zones split the field of view uniformly, so another FoV scales every angle.
         az, el = az0 * (fov / FOV_DEG), el0 * (fov / FOV_DEG)
-        if error.mirrored:
+        if error.mirrored != pose.mirrored:  # a mirrored nominal pose, or a hidden mirror
             az = -az
         local = _unit(local_axial_rays(az, el))
         dirs = (local @ pose.rotation().T).reshape(-1, 3)

@@ -224,3 +224,36 @@ def test_writer_refuses_frames_that_do_not_fit_the_header(tmp_path):
             writer.frame(Scene.paper_rig().measure("left", 64, 0.0))
         with pytest.raises(ValueError, match="frame from sensor 'middle'"):
             writer.frame(ZoneFrame("middle", 0.0, 0, [0.0] * 16, [255] * 16, [0] * 16))
+
+
+def test_mirrored_sensor_is_written_only_when_true_and_read_back(tmp_path: Path) -> None:
+    import dataclasses
+
+    rig = Rig.paper()
+    plain_path = tmp_path / "plain.jsonl"
+    RecordingWriter(plain_path, RecordingHeader.from_rig(rig, 15)).close()
+    first = plain_path.read_bytes().splitlines()[0]
+    # An upright rig's header is what it always was, byte for byte.
+    assert b"mirrored" not in first
+    assert json.loads(first)["sensors"] == HEADER["sensors"]
+    mirrored = dataclasses.replace(rig, sensors=(
+        dataclasses.replace(rig.sensors[0], mirrored=True), rig.sensors[1]))
+    path = tmp_path / "mirrored.jsonl"
+    RecordingWriter(path, RecordingHeader.from_rig(mirrored, 15)).close()
+    sensors = json.loads(path.read_bytes().splitlines()[0])["sensors"]
+    assert sensors[0]["mirrored"] is True and "mirrored" not in sensors[1]
+    header = read_header(path)
+    assert [s.mirrored for s in header.sensors] == [True, False]
+    assert header.rig().sensors == mirrored.sensors
+
+
+@pytest.mark.parametrize("value", ["yes", 1, None])
+def test_mirrored_must_be_a_boolean(tmp_path: Path, value: object) -> None:
+    header = json.loads(json.dumps(HEADER))
+    header["sensors"][1]["mirrored"] = value
+    path = tmp_path / "bad.jsonl"
+    path.write_text(json.dumps(header) + "\n")
+    with pytest.raises(RecordingError, match=r"line 1: sensors\[1\]\.mirrored must be true "
+                                             r"or false, got") as info:
+        read_header(path)
+    assert info.value.field == "sensors[1].mirrored"
