@@ -1,5 +1,8 @@
 """The paper's estimator, exactly as its text describes it: the baseline we must beat.
 
+It reproduces the paper and ignores a sensor's ``mirrored`` (and its zones' directions
+altogether: only the smallest distances count).
+
 "The lowest distance value returned by each sensor is then stored ... These three distance
 values allow for the mathematical formulation of a triangle, with the distance between the
 two sensors as the base"::

@@ -1,5 +1,8 @@
 """The paper's published program as it ran: estimator ``paper-program``.
 
+It reproduces the paper's program and ignores a sensor's ``mirrored``: its zone subset is
+the program's, by chip index, whatever the header says about the grid.
+
 The paper's code (``noah-haeske/research``, ``experimentProgram.py``; read, not copied)
 differs from what its text describes (that is estimator ``paper``). Reproduced here, quirk
 by quirk, so that its real measurements (the paper's Tables 1 and 2) can be compared with
