@@ -64,7 +64,7 @@ from tracking.best import OUTLIER, USED, BestEstimator, FitEvidence
 from tracking.frame_reservoir import FrameReservoir
 from tracking.frames import ZoneFrame
 from tracking.geometry import FOV_DEG, Rig, grid_size
-from tracking.layout import ADVICE, UPRIGHT, ZoneLayout
+from tracking.layout import MEANING, UPRIGHT, ZoneLayout, advice, header_setting
 
 FloatArray = NDArray[np.float64]
 
@@ -693,9 +693,11 @@ class RigLearner:
         # reversed columns do the reverse. So the floor sets the rows, the column test the
         # columns, and together they tell a mirrored sensor from a turned one.
         self._rows_reversed[j] = reverse
-        if not self._cols_done[j] and self._cols_reversed[j] != reverse:
-            # Until the column test decides, take the common case: turned, not mirrored.
-            self._cols_reversed[j] = reverse
+        turned = reverse != self.rig.sensors[j].mirrored
+        if not self._cols_done[j] and self._cols_reversed[j] != turned:
+            # Until the column test decides, take the common case: turned, not mirrored
+            # (beyond what the header's ``mirrored`` says).
+            self._cols_reversed[j] = turned
             self._cols_assumed[j] = True
 
     # --- discrete: columns from the two sensors' agreement -------------------------------
@@ -1335,24 +1337,30 @@ class RigLearner:
                           float(sd[_BIAS]), state)
 
     def _roll_finding(self, j: int) -> str | None:
-        """The sentence about a sensor rolled by 45 deg (with its layout's 180), or None."""
+        """The sentence about a sensor rolled by 45 deg (with its layout's 180 and mirror),
+        or None (no band, or the header already says so)."""
         if self._band[j] is None:
             return None
+        pose = self.rig.sensors[j]
         layout = ZoneLayout(self._rows_reversed[j], self._cols_reversed[j])
-        total = self.rig.sensors[j].roll_deg + self._roll[j] \
-            + (180.0 if layout.orientation == "upside_down" else 0.0)
-        total = (total + 180.0) % 360.0 - 180.0
-        extra = " and mirrored = true" if layout.orientation in ("mirrored", "flipped") else ""
+        total, _mirrored = header_setting(layout, pose.roll_deg + self._roll[j])
+        change = advice(layout, pose.roll_deg + self._roll[j], pose.roll_deg, pose.mirrored)
+        if change is None:
+            return None
         return (f"sensor {self._ids[j]} looks rolled by {total:+.0f} deg "
-                f"({self._band_evidence[j]}): set roll_deg = {total:.0f}{extra}")
+                f"({self._band_evidence[j]}): {change}")
 
     def _orientation_finding(self, j: int) -> str | None:
-        """The sentence about sensor ``j``'s zone grid, or None when it looks upright."""
-        name = ZoneLayout(self._rows_reversed[j], self._cols_reversed[j]).orientation
-        if name == "upright":
+        """The sentence about sensor ``j``'s zone grid, or None when it runs as the header
+        says (its ``mirrored`` and ``roll_deg``)."""
+        pose = self.rig.sensors[j]
+        layout = ZoneLayout(self._rows_reversed[j], self._cols_reversed[j])
+        name = layout.orientation
+        change = advice(layout, pose.roll_deg, pose.roll_deg, pose.mirrored)
+        if change is None:
             return None
         evidence = self._rows_evidence[j]
-        if self._cols_assumed[j] and evidence is not None:
+        if self._cols_assumed[j] and not self._cols_done[j] and evidence is not None:
             return (f"sensor {self._ids[j]} looks turned over ({evidence[1]}); which way "
                     "its columns run is checked on the target")
         ratio = self._cols_ratio[j]
@@ -1360,11 +1368,13 @@ class RigLearner:
         evidence = self._rows_evidence[j]
         if evidence is not None:
             why.append(evidence[1])
-        elif name in ("upside_down", "mirrored"):
-            why.append("a mirrored image would fit the target as well, and the empty scene "
-                       "does not show which way is up")
+        elif layout.columns_reversed != pose.mirrored:
+            why.append(f"{'an image not mirrored' if pose.mirrored else 'a mirrored image'}"
+                       " would fit the target as well, and the empty scene does not show "
+                       "which way is up")
+        what = MEANING[name]
         return (f"sensor {self._ids[j]} looks mounted {name.replace('_', ' ')} "
-                f"({'; '.join(why)}): {ADVICE[name]}")
+                f"({'; '.join(why)}): {what + ': ' if what else ''}{change}")
 
     @property
     def covariance(self) -> FloatArray:
