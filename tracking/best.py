@@ -868,7 +868,7 @@ class BestEstimator:
         if sel is None:
             sel = self._select(key, packed)
         amb_flag = bool(ambient) and max(ambient) > cfg.ambient_degraded_kcps
-        base_flags = ("ambient_degraded",) if amb_flag else ()
+        base_flags: tuple[str, ...] = ("ambient_degraded",) if amb_flag else ()
         idx = sel.idx
         if idx.size == 0:
             return RawEstimate(False, None, None, None, None, bool(missing), 0.0,
