@@ -63,7 +63,7 @@ from tracking.background import BackgroundModel
 from tracking.best import OUTLIER, USED, BestEstimator, FitEvidence
 from tracking.frame_reservoir import FrameReservoir
 from tracking.frames import ZoneFrame
-from tracking.geometry import FOV_DEG, Rig, grid_size
+from tracking.geometry import FOV_DEG, Rig, grid_size, local_axial_rays, rotation_matrix
 from tracking.layout import MEANING, UPRIGHT, ZoneLayout, advice, header_setting
 
 FloatArray = NDArray[np.float64]
@@ -543,6 +543,45 @@ class RigLearner:
             self._learned = self._snapshot()
         return changed
 
+    # --- discrete: the four ways a grid can run, in the world ---------------------------
+    def _roll_for(self, j: int, rows: bool, cols: bool) -> float:
+        """The roll (deg, beyond the header's) sensor ``j`` gets with this layout: a band's
+        gives it (:meth:`_snapshot`), else none."""
+        band = self._band[j]
+        if band is None:
+            return 0.0
+        # A roll r shows a vertical target at -r in an upright grid; a mirror-like
+        # layout (one axis reversed) turns the chip's angle round, a 180 deg one
+        # (both) keeps it; relative to the roll the rig already has.
+        offset = -(band if rows == cols else -band) - self.rig.sensors[j].roll_deg
+        return (offset + 90.0) % 180.0 - 90.0
+
+    def _left_up(self, j: int, rows: bool, cols: bool) -> tuple[FloatArray, FloatArray]:
+        """How far each chip zone's centre ray of sensor ``j`` points left and up with this
+        layout and its roll (header's and learned), shape (Z,) each."""
+        az, el, _half = ZoneLayout(rows, cols).angles_deg(self.rig.resolution)
+        rays = local_axial_rays(az, el)
+        rays /= np.linalg.norm(rays, axis=1, keepdims=True)
+        roll = self.rig.sensors[j].roll_deg + self._roll_for(j, rows, cols)
+        turned = rays @ rotation_matrix(0.0, 0.0, roll).T
+        return turned[:, 1], turned[:, 2]
+
+    def _turned(self, j: int, *, left: bool, up: bool) -> tuple[bool, bool]:
+        """The layout (rows, columns reversed) of sensor ``j`` that turns its zones' left
+        and/or up round and keeps the rest, with the roll each layout gets. Reversed rows
+        are not always "up turned round": with a roll of 135 deg in the header and a band
+        they turn left and right round instead."""
+        l0, u0 = self._left_up(j, self._rows_reversed[j], self._cols_reversed[j])
+        for rows in (False, True):
+            for cols in (False, True):
+                lk, uk = self._left_up(j, rows, cols)
+                if (float(lk @ l0) < 0.0) == left and (float(uk @ u0) < 0.0) == up:
+                    return rows, cols
+        raise AssertionError("unreachable: the four layouts cover every turn")
+
+    def _turn(self, j: int, *, left: bool, up: bool) -> None:
+        self._rows_reversed[j], self._cols_reversed[j] = self._turned(j, left=left, up=up)
+
     # --- discrete: rows from the floor -------------------------------------------------
     def _check_rows(self, background: BackgroundModel) -> bool:
         """Which way is up, from the learned empty scene: the floor and the frame's boards
@@ -560,9 +599,16 @@ class RigLearner:
             self._rows_checked[j] = True
             n = grid_size(self.rig.resolution)
             q = max(1, round(n * self.config.floor_quarter))
-            near = (np.isfinite(dist) & (dist < self.config.near_factor
-                                         * max(self.rig.baseline_mm, 500.0))).reshape(n, n)
-            top, bottom = int(near[:q].sum()), int(near[-q:].sum())
+            near = np.isfinite(dist) & (dist < self.config.near_factor
+                                        * max(self.rig.baseline_mm, 500.0))
+            # The rows that look highest and lowest as the layout and the header's roll
+            # have it (upright: the top rows; with roll_deg = 180: the bottom ones).
+            _left, up = self._left_up(j, self._rows_reversed[j], self._cols_reversed[j])
+            rows_up = up.reshape(n, n).mean(axis=1)
+            near_rows = near.reshape(n, n)
+            if rows_up[0] < rows_up[-1]:
+                near_rows = near_rows[::-1]
+            top, bottom = int(near_rows[:q].sum()), int(near_rows[-q:].sum())
             need = max(2, n // 2)
             zones = q * n
             ratio = self.config.ratio * 0.75
@@ -570,18 +616,15 @@ class RigLearner:
                      "of its bottom rows return a near surface (floor, boards)")
             if top >= need and (top + 1) >= ratio * (bottom + 1):
                 self._rows_evidence[j] = ("reversed", f"its top rows see the floor: {where}")
-                if not self._rows_reversed[j]:
-                    self._rows_reversed[j] = True
-                    if not self._cols_done[j]:
-                        # Rows reversed alone is a mirror image turned over; the common
-                        # case is a sensor upside down (rows and columns). Take that until
-                        # the column test says otherwise (with the rows' grid wrong, the
-                        # joint fit drops the sensor and the column test would never see
-                        # a frame).
-                        self._cols_reversed[j] = not self._cols_reversed[j]
-                        self._cols_assumed[j] = True
-                    self._reset_sensor(j)
-                    changed = True
+                # Up turned round alone is a mirror image turned over; the common case is a
+                # sensor upside down (up and left). Take that until the column test says
+                # otherwise (with the rows' grid wrong, the joint fit drops the sensor and
+                # the column test would never see a frame).
+                assume = not self._cols_done[j]
+                self._turn(j, left=assume, up=True)
+                self._cols_assumed[j] = assume
+                self._reset_sensor(j)
+                changed = True
             elif bottom >= need and (bottom + 1) >= ratio * (top + 1):
                 self._rows_evidence[j] = ("normal", f"its bottom rows see the floor: {where}")
         if changed:
@@ -673,32 +716,40 @@ class RigLearner:
         end = span * (1.0 - 2.0 * self.config.floor_quarter)
         near = np.isfinite(dist) & (dist < self.config.near_factor
                                     * max(self.rig.baseline_mm, 500.0))
-        top, bottom = int(np.count_nonzero(near & (t < -end))), \
-            int(np.count_nonzero(near & (t > end)))
+        top_end, bottom_end = t < -end, t > end
+        top, bottom = int(np.count_nonzero(near & top_end)), \
+            int(np.count_nonzero(near & bottom_end))
         need = max(2, n // 4)
         ratio = self.config.ratio * 0.75
         where = (f"along its band, {top} zones at the top end and {bottom} at the bottom end "
                  "return a near surface (floor, boards)")
         if top >= need and (top + 1) >= ratio * (bottom + 1):
-            reverse = True
+            floor_at_top = True
         elif bottom >= need and (bottom + 1) >= ratio * (top + 1):
-            reverse = False
+            floor_at_top = False
         else:
             return
-        self._rows_evidence[j] = ("reversed" if reverse else "normal",
-                                  f"its {'top' if reverse else 'bottom'} end sees the floor: "
-                                  f"{where}")
-        # With the roll the band gives each layout (:meth:`_snapshot`), reversed rows turn
-        # a rolled sensor's vertical over and keep its horizontal, as for an upright one;
-        # reversed columns do the reverse. So the floor sets the rows, the column test the
-        # columns, and together they tell a mirrored sensor from a turned one.
-        self._rows_reversed[j] = reverse
-        turned = reverse != self.rig.sensors[j].mirrored
-        if not self._cols_done[j] and self._cols_reversed[j] != turned:
-            # Until the column test decides, take the common case: turned, not mirrored
-            # (beyond what the header's ``mirrored`` says).
-            self._cols_reversed[j] = turned
+        # Which end looks up as the layout and the rolls now have it: the floor must lie at
+        # the other.
+        _left, up = self._left_up(j, self._rows_reversed[j], self._cols_reversed[j])
+        top_looks_up = float(up[top_end].mean()) > float(up[bottom_end].mean())
+        wrong = floor_at_top == top_looks_up
+        # Up turned round (alone, or with left until the column test decides: turned, the
+        # common case, not mirrored), left kept; for a rolled sensor as for an upright one,
+        # the floor sets up and down, the column test left and right, and together they
+        # tell a mirrored sensor from a turned one.
+        if wrong:
+            self._turn(j, left=False, up=True)
+        mirror_like = self._rows_reversed[j] != self._cols_reversed[j]
+        if not self._cols_done[j] and mirror_like != self.rig.sensors[j].mirrored:
+            # (a column decision before the roll was known was dropped: turned stands)
+            self._turn(j, left=True, up=False)
             self._cols_assumed[j] = True
+        elif wrong and not self._cols_done[j]:
+            self._cols_assumed[j] = True
+        self._rows_evidence[j] = ("reversed" if self._rows_reversed[j] else "normal",
+                                  f"its {'top' if floor_at_top else 'bottom'} end sees the "
+                                  f"floor: {where}")
 
     # --- discrete: columns from the two sensors' agreement -------------------------------
     def _columns_open(self, t_s: float) -> bool:
@@ -778,7 +829,11 @@ class RigLearner:
         for j in (j for j, open_ in enumerate(self._rows_open) if open_):
             sid = self._ids[j]
             lay = base.of(sid).layout
-            turned = replace(lay, rows_reversed=not lay.rows_reversed)
+            rows, cols = self._turned(j, left=False, up=True)
+            if self._roll_for(j, rows, cols) != self._roll_for(j, lay.rows_reversed,
+                                                                lay.columns_reversed):
+                continue  # (that layout needs another roll: the estimator's rig has one)
+            turned = replace(lay, rows_reversed=rows, columns_reversed=cols)
             variants.append((j, RigAdjustment({**dict(base.sensors),
                                                sid: replace(base.of(sid), layout=turned)})))
         results = []
@@ -795,7 +850,9 @@ class RigLearner:
         cost, excess, mix, ratio = results[pick]
         changed_rows = variants[pick][0]
         if changed_rows is not None:
-            self._rows_reversed[changed_rows] = not self._rows_reversed[changed_rows]
+            picked = variants[pick][1].of(self._ids[changed_rows]).layout
+            self._rows_reversed[changed_rows] = picked.rows_reversed
+            self._cols_reversed[changed_rows] = picked.columns_reversed
             self._col_samples.clear()
             self._rows_evidence[changed_rows] = (
                 "normal" if not self._rows_reversed[changed_rows] else "reversed",
@@ -955,15 +1012,15 @@ class RigLearner:
             flip = costs[1].min() if j == 0 else costs[:, 1].min()
             if flip * cfg.flip_ratio <= as_is:
                 self._cols_done[j] = True
-                self._cols_reversed[j] = not self._cols_reversed[j]
                 self._cols_ratio[j] = as_is / flip
-                # For a vertical target a sensor upside down (roll 180) and one whose
-                # image is mirrored look the same; unless the floor says the rows run as
-                # they should, take the common mistake: upside down.
-                # (with word from the floor, the rows stay as the floor set them).
-                if self._rows_evidence[j] is None:
-                    self._rows_reversed[j] = not self._rows_reversed[j]
-                    self._rows_open[j] = True  # the bootstrap tries the rows both ways
+                # Left and right turn round. For a vertical target a sensor upside down
+                # (roll 180) and one whose image is mirrored look the same; unless the
+                # floor says which way is up, take the common mistake: upside down (up
+                # turned round too). With word from the floor, up stays as it set it.
+                unknown_up = self._rows_evidence[j] is None
+                self._turn(j, left=True, up=unknown_up)
+                if unknown_up:
+                    self._rows_open[j] = True  # the bootstrap tries up both ways
                 self._reset_sensor(j)
                 self._col_samples.clear()
                 self._bootstrapped = False
@@ -1298,13 +1355,8 @@ class RigLearner:
         for j in range(len(self._ids)):
             band = self._band[j]
             if band is not None:
-                # A roll r shows a vertical target at -r in an upright grid; a mirror-like
-                # layout (one axis reversed) turns the chip's angle round, a 180 deg one
-                # (both) keeps it.
-                same = self._rows_reversed[j] == self._cols_reversed[j]
-                # ... relative to the roll the rig already has (a calibration may carry it).
-                offset = -(band if same else -band) - self.rig.sensors[j].roll_deg
-                self._roll[j] = (offset + 90.0) % 180.0 - 90.0
+                self._roll[j] = self._roll_for(j, self._rows_reversed[j],
+                                               self._cols_reversed[j])
         sensors = {}
         for j in range(len(self._ids)):
             # The yaw in use moves only in steps of the yaw resolution: each change rebuilds

@@ -236,3 +236,39 @@ def test_simulator_renders_a_mirrored_nominal_pose_mirrored() -> None:
     a, b = hidden.measure("left", RES, 0.0), stated.measure("left", RES, 0.0)
     np.testing.assert_array_equal(a.distance_mm, b.distance_mm)
     assert not np.array_equal(a.distance_mm, base.measure("left", RES, 0.0).distance_mm)
+
+
+@pytest.mark.parametrize("mirrored", [False, True])
+def test_following_the_advice_for_a_rolled_sensor_leaves_nothing_to_say(mirrored: bool) -> None:
+    # The paper's brackets roll the sensors by 135 deg. The learner finds it (and a mirror)
+    # from an upright header; a user sets what it says; on the next start the learner
+    # must read its tests (floor along the band, which way is left) through the header's
+    # roll and mirror, leave them alone, and track as well. (Before, the floor test took the
+    # chip's grid for upright: with roll_deg = 135 in the header it turned left and right
+    # round and tracking went 30-60 mm off.)
+    errors = {"right": SensorError(roll_deg=135.0, mirrored=mirrored)}
+    pipe, _first = run(HEADER, errors)
+    new_header = assert_advice_reproduces(pipe, "right")
+    assert new_header.sensor("right").mirrored == mirrored
+    assert new_header.sensor("right").roll_deg == pytest.approx(135.0)
+    again, errors_after = run(new_header, {"right": SensorError(roll_deg=135.0,
+                                                                mirrored=mirrored)})
+    assert again.learned_rig is not None
+    right = again.learned_rig.sensors["right"]
+    assert right.roll_deg == 0.0
+    assert right.layout.columns_reversed == mirrored and not right.layout.rows_reversed
+    assert not [m for m in again.learned_rig.messages(new_header) if "right" in m]
+    assert max(errors_after.values()) < 15.0, errors_after
+
+
+def test_a_header_that_says_upside_down_is_believed_when_the_floor_shows() -> None:
+    # roll_deg = 180 in the header and the sensor really upside down, the floor 400 mm below
+    # in view: the rows test must read "top" as what the header's roll makes top. (Read as
+    # chip rows, it called the sensor flipped, advised "roll_deg = 0 and mirrored = true"
+    # and tracked 24 mm off.)
+    header = header_with(HEADER, "left", roll_deg=180.0)
+    pipe, errors = run(header, {"left": SensorError(roll_deg=180.0)}, mount_height_mm=400.0)
+    assert pipe.learned_rig is not None
+    assert pipe.learned_rig.sensors["left"].layout.orientation == "upright"
+    assert not [m for m in pipe.learned_rig.messages(header) if "left" in m]
+    assert max(errors.values()) < 12.0, errors
