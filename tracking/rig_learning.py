@@ -512,6 +512,8 @@ class RigLearner:
                 self._learned = self._snapshot()
             return changed
         if ev is None or t_s - self._last_t < interval:
+            if changed:  # (a roll found: the estimator must look through it at once)
+                self._learned = self._snapshot()
             return changed
         z = self.rig.resolution
         seen = (ev.code == USED) | (ev.code == OUTLIER)
