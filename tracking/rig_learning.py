@@ -155,9 +155,11 @@ class LearnerConfig:
     fits): a sensor still undecided then keeps the header's columns."""
     """A sensor's column test gives up (keeping the header's columns) after this many
     informative frames without a clear answer."""
-    silhouette_interval_s: float = 0.3
+    silhouette_interval_s: float = 0.2
     """The silhouette test classifies a frame pair at most this often (its frames are
-    nearly alike closer in time)."""
+    nearly alike closer in time; 0.1 s took a rolled sensor's band from too few looks at
+    one spot, 0.3 s kept the target unseen a second longer: randomised rigs 32.1 -> 27.4 mm
+    at 0.2)."""
     silhouette_min_frames: int = 8
     silhouette_min_zones: int = 6
     silhouette_depth_mm: float = 150.0
