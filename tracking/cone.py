@@ -62,9 +62,10 @@ FINE = 48
 """Samples per zone axis for the pieces' masses and centroids."""
 
 _GL_X, _GL_W = np.polynomial.legendre.leggauss(NODES)
-_NODES_SUM = np.vstack([np.stack([(1.0 - _GL_X) / 2.0, -(1.0 + _GL_X) / 2.0]).T,
-                        np.ones((1, 2))])
-"""(Q + 1, 2): from (theta_lo, -theta_hi) the thetas at the nodes, and theta_lo - theta_hi."""
+_NODES_SUM = np.vstack([np.ones((1, 2)),
+                        np.stack([(1.0 - _GL_X) / 2.0, -(1.0 + _GL_X) / 2.0]).T])
+"""(Q + 1, 2): from (theta_lo, -theta_hi) theta_lo - theta_hi, then the thetas at the
+nodes (last: each candidate's nodes are one contiguous block for the sine)."""
 _W = _GL_W / 2.0
 """Gauss weights on [0, 1] of a piece's theta range (times its length below)."""
 
@@ -343,6 +344,29 @@ class ConeZones:
     """Where each of the first ``n`` zones' pieces begin (None: one piece each)."""
     scale: FloatArray
     """(n,) the radial-to-axial factor under the axial convention, else 1."""
+    poly: FloatArray
+    """(3, 2, TILE, NODES, P): ``density`` as the coefficients ``c0, c1, c2`` of ``a`` and
+    ``b`` stacked and repeated over :data:`TILE` candidates and the nodes; ``inv_width``
+    likewise in ``tiled_inv_width`` (TILE, NODES, P). A numpy operation between arrays of
+    one shape costs less than half of one that broadcasts a (P,) row over candidates and
+    nodes, and both polynomials take one call per operation."""
+    tiled_inv_width: FloatArray
+
+
+TILE = 3
+"""Candidates per model call the tiled constants of :class:`ConeZones` are shaped for
+(``best``'s point and two forward differences; other counts broadcast, same results)."""
+
+
+def _tiled(density: FloatArray, inv_width: FloatArray) -> tuple[FloatArray, FloatArray]:
+    """:attr:`ConeZones.poly` and ``tiled_inv_width`` of a quantity-major (6, P) density."""
+    p = inv_width.shape[0]
+    poly = np.ascontiguousarray(np.broadcast_to(
+        density.reshape(2, 3, p).transpose(1, 0, 2)[:, :, None, None], (3, 2, TILE, NODES, p)))
+    width = np.ascontiguousarray(np.broadcast_to(inv_width, (TILE, NODES, p)))
+    poly.setflags(write=False)
+    width.setflags(write=False)
+    return poly, width
 
 
 def subset(model: ConeModel, zones: NDArray[np.intp], n: int, axial: bool,
@@ -355,15 +379,17 @@ def subset(model: ConeModel, zones: NDArray[np.intp], n: int, axial: bool,
         p = used.pieces
         rows = np.concatenate([used.rows[:, :5 * p],
                                model.zone_rows[:, :, zones].reshape(3, -1)], axis=1)
-        return ConeZones(rows, p, used.density, used.inv_width, used.starts, used.scale)
+        return ConeZones(rows, p, used.density, used.inv_width, used.starts, used.scale,
+                         used.poly, used.tiled_inv_width)
     pieces, starts = model.pieces_of(zones[:n])
     p = pieces.size
     rows = np.concatenate([model.piece_rows[:, :, pieces].reshape(3, -1),
                            model.zone_rows[:, :, zones].reshape(3, -1)], axis=1)
     density = np.ascontiguousarray(model.density[pieces].T)
     scale = model.cos_centre[zones[:n]] if axial else np.ones(n)
-    return ConeZones(np.ascontiguousarray(rows), p, density, 1.0 / model.width[pieces],
-                     None if p == n else starts, scale)
+    inv_width = 1.0 / model.width[pieces]
+    return ConeZones(np.ascontiguousarray(rows), p, density, inv_width,
+                     None if p == n else starts, scale, *_tiled(density, inv_width))
 
 
 def cone_integrate(zs: ConeZones, proj: FloatArray, n: int, radius_mm: float
@@ -386,8 +412,8 @@ def cone_integrate(zs: ConeZones, proj: FloatArray, n: int, radius_mm: float
     s = pc[:, :2]
     th = np.arcsin(np.minimum(np.maximum(s, -1.0), 1.0))  # theta_lo, -theta_hi
     nodes = _NODES_SUM @ th  # (K, Q + 1, P)
-    length = -nodes[:, NODES]  # theta_hi - theta_lo >= 0
-    sin_t = np.sin(nodes[:, :NODES])
+    length = -nodes[:, 0]  # theta_hi - theta_lo >= 0
+    sin_t = np.sin(nodes[:, 1:])
     cos2_t = 1.0 - sin_t * sin_t
     d = np.hypot(pc[:, 3], pc[:, 4])  # (K, P)
     inv_d = 1.0 / np.maximum(d, 1.001 * radius_mm)
@@ -395,19 +421,28 @@ def cone_integrate(zs: ConeZones, proj: FloatArray, n: int, radius_mm: float
     sin_p = sin_t * q
     cos_p = np.sqrt(1.0 - sin_p * sin_p)
     u = cos_p - np.sqrt(cos2_t) * q
-    g = cos2_t / (cos_p * u)
+    # The weights of a and b at the nodes, stacked: g / u and g = cos^2 / (cos_p u).
+    weights = np.empty((2, *u.shape))
+    g = np.multiply(cos_p, u, out=weights[1])
+    np.divide(cos2_t, g, out=g)
+    np.divide(g, u, out=weights[0])
     # Where each node lies in its piece (0 at lo, 1 at hi): psi_node - psi_lo over width.
     psi_lo = np.arcsin(np.minimum(np.maximum(s[:, 0] * q[:, 0], -1.0), 1.0))[:, None]
-    frac = (np.arcsin(sin_p) - psi_lo) * zs.inv_width
-    dens = zs.density
-    wb = (dens[3] + (dens[4] + dens[5] * frac) * frac) * g
-    wa = (dens[0] + (dens[1] + dens[2] * frac) * frac) * (g / u)
+    frac = np.arcsin(sin_p) - psi_lo
+    if k == TILE:
+        frac *= zs.tiled_inv_width
+        c0, c1, c2 = zs.poly  # (2, K, Q, P): a's and b's
+    else:
+        frac *= zs.inv_width
+        c0, c1, c2 = zs.poly[:, :, :1]  # broadcast over the candidates
+    w = (c0 + (c1 + c2 * frac) * frac) * weights
+    sums = _W @ w  # (2, K, P): a, b
     front = (pc[:, 2] > 0.0) * length
-    num = (_W @ wb) * (front * d)
-    den = (_W @ wa) * front
+    sums[0] *= front
+    sums[1] *= front * d
     if zs.starts is not None:
-        num = np.add.reduceat(num, zs.starts, axis=1)
-        den = np.add.reduceat(den, zs.starts, axis=1)
+        sums = np.add.reduceat(sums, zs.starts, axis=2)
+    den, num = sums
     found = den > 0.0
     r = num / np.where(found, den, 1.0) * zs.scale
     return r, found, gap, rng
