@@ -413,14 +413,18 @@ def cone_integrate(zs: ConeZones, proj: FloatArray, n: int, radius_mm: float
     th = np.arcsin(np.minimum(np.maximum(s, -1.0), 1.0))  # theta_lo, -theta_hi
     nodes = _NODES_SUM @ th  # (K, Q + 1, P)
     length = -nodes[:, 0]  # theta_hi - theta_lo >= 0
-    sin_t = np.sin(nodes[:, 1:])
-    cos2_t = 1.0 - sin_t * sin_t
     d = np.hypot(pc[:, 3], pc[:, 4])  # (K, P)
     inv_d = 1.0 / np.maximum(d, 1.001 * radius_mm)
     q = (radius_mm * inv_d)[:, None]
-    sin_p = sin_t * q
-    cos_p = np.sqrt(1.0 - sin_p * sin_p)
-    u = cos_p - np.sqrt(cos2_t) * q
+    # sin(theta) and sin(psi) = sin(theta) R / D at the nodes, stacked: their cosines
+    # in one call per operation.
+    sines = np.empty((2, k, NODES, p))
+    sin_t = np.sin(nodes[:, 1:], out=sines[0])
+    sin_p = np.multiply(sin_t, q, out=sines[1])
+    cos2 = 1.0 - sines * sines
+    cos2_t = cos2[0]
+    cos_t, cos_p = np.sqrt(cos2)
+    u = cos_p - cos_t * q
     # The weights of a and b at the nodes, stacked: g / u and g = cos^2 / (cos_p u).
     weights = np.empty((2, *u.shape))
     g = np.multiply(cos_p, u, out=weights[1])
