@@ -155,30 +155,26 @@ def test_pipeline_starts_a_mirrored_header_with_its_columns_reversed() -> None:
     assert isinstance(with_cal._best.adjustment, RigAdjustment)
 
 
-def test_mirrored_truth_upright_header_advice_is_exact() -> None:
-    pipe, errors = run(HEADER, {"left": SensorError(mirrored=True)})
-    assert pipe.learned_rig is not None
-    messages = pipe.learned_rig.messages(pipe.rig)
-    said = [m for m in messages if m.startswith("sensor left looks mounted mirrored")]
-    assert said and said[0].endswith(": set mirrored = true"), messages
-    assert max(errors.values()) < 12.0, errors
-    new = assert_advice_reproduces(pipe, "left")
-    assert new.sensor("left").mirrored and new.sensor("left").roll_deg == 0.0
-
-
-def test_flipped_truth_upright_header_advice_includes_the_turn() -> None:
+@pytest.mark.parametrize(("error", "mount_height_mm", "orientation", "advice", "roll_deg"), [
+    # A mirrored image: the columns alone.
+    (SensorError(mirrored=True), 500.0, "mirrored", ": set mirrored = true", 0.0),
     # Rows reversed (a mirror turned 180 deg): the floor, 400 mm below, shows in the top
     # rows, the target decides the columns. Advice: roll 180 AND mirrored.
-    pipe, errors = run(HEADER, {"left": SensorError(mirrored=True, roll_deg=180.0)},
-                       mount_height_mm=400.0)
+    (SensorError(mirrored=True, roll_deg=180.0), 400.0, "flipped",
+     "set roll_deg = 180 and mirrored = true", 180.0),
+])
+def test_upright_header_advice_for_a_mirrored_truth_is_exact(
+        error: SensorError, mount_height_mm: float, orientation: str, advice: str,
+        roll_deg: float) -> None:
+    pipe, errors = run(HEADER, {"left": error}, mount_height_mm=mount_height_mm)
     assert pipe.learned_rig is not None
-    assert pipe.learned_rig.sensors["left"].layout.orientation == "flipped"
+    assert pipe.learned_rig.sensors["left"].layout.orientation == orientation
     messages = pipe.learned_rig.messages(pipe.rig)
-    said = [m for m in messages if m.startswith("sensor left looks mounted flipped")]
-    assert said and said[0].endswith("set roll_deg = 180 and mirrored = true"), messages
+    said = [m for m in messages if m.startswith(f"sensor left looks mounted {orientation}")]
+    assert said and said[0].endswith(advice), messages
     assert max(errors.values()) < 12.0, errors
     new = assert_advice_reproduces(pipe, "left")
-    assert new.sensor("left").mirrored and new.sensor("left").roll_deg == 180.0
+    assert new.sensor("left").mirrored and new.sensor("left").roll_deg == roll_deg
 
 
 def test_mirrored_rig_with_mirrored_header_tracks_like_an_upright_rig() -> None:
