@@ -432,7 +432,8 @@ class RigLearner:
         self._findings: dict[str, str] = {}
         self._position_cov: FloatArray | None = None
         self._theta_cov: FloatArray = np.linalg.inv(self._prior_info).astype(np.float64)
-        self._rows_evidence: list[tuple[str, str] | None] = [None] * s
+        self._rows_evidence: list[str | None] = [None] * s
+        """Why up and down are what they are, in words (None: nothing said it)."""
         self._rows_open = [False] * s
         self._cols_ratio: list[float | None] = [None] * s
         self._cols_assumed = [False] * s
@@ -619,7 +620,7 @@ class RigLearner:
             where = (f"{top} of the {zones} zones of its top rows and {bottom} of the {zones} "
                      "of its bottom rows return a near surface (floor, boards)")
             if top >= need and (top + 1) >= ratio * (bottom + 1):
-                self._rows_evidence[j] = ("reversed", f"its top rows see the floor: {where}")
+                self._rows_evidence[j] = f"its top rows see the floor: {where}"
                 # Up turned round alone is a mirror image turned over; the common case is a
                 # sensor upside down (up and left). Take that until the column test says
                 # otherwise (with the rows' grid wrong, the joint fit drops the sensor and
@@ -630,7 +631,7 @@ class RigLearner:
                 self._reset_sensor(j)
                 changed = True
             elif bottom >= need and (bottom + 1) >= ratio * (top + 1):
-                self._rows_evidence[j] = ("normal", f"its bottom rows see the floor: {where}")
+                self._rows_evidence[j] = f"its bottom rows see the floor: {where}"
         if changed:
             self._learned = self._snapshot()
         return changed
@@ -751,8 +752,7 @@ class RigLearner:
             self._cols_assumed[j] = True
         elif wrong and not self._cols_done[j]:
             self._cols_assumed[j] = True
-        self._rows_evidence[j] = ("reversed" if self._rows_reversed[j] else "normal",
-                                  f"its {'top' if floor_at_top else 'bottom'} end sees the "
+        self._rows_evidence[j] = (f"its {'top' if floor_at_top else 'bottom'} end sees the "
                                   f"floor: {where}")
 
     # --- discrete: columns from the two sensors' agreement -------------------------------
@@ -859,7 +859,6 @@ class RigLearner:
             self._cols_reversed[changed_rows] = picked.columns_reversed
             self._col_samples.clear()
             self._rows_evidence[changed_rows] = (
-                "normal" if not self._rows_reversed[changed_rows] else "reversed",
                 f"its rows fit the target {results[0][0] / cost:.1f}x better this way")
         self._boot_evidence = (ratio, int(mix))
         for j in range(len(self._ids)):
@@ -1417,13 +1416,13 @@ class RigLearner:
             return None
         evidence = self._rows_evidence[j]
         if self._cols_assumed[j] and not self._cols_done[j] and evidence is not None:
-            return (f"sensor {self._ids[j]} looks turned over ({evidence[1]}); which way "
+            return (f"sensor {self._ids[j]} looks turned over ({evidence}); which way "
                     "its columns run is checked on the target")
         ratio = self._cols_ratio[j]
         why = [f"{_orientation_phrase(name)} fits {ratio:.0f}x better"] if ratio else []
         evidence = self._rows_evidence[j]
         if evidence is not None:
-            why.append(evidence[1])
+            why.append(evidence)
         elif layout.columns_reversed != pose.mirrored:
             why.append(f"{'an image not mirrored' if pose.mirrored else 'a mirrored image'}"
                        " would fit the target as well, and the empty scene does not show "
