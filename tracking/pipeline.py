@@ -97,6 +97,11 @@ class Pipeline:
         self._sys_cache: tuple[int, NDArray[np.float64]] | None = None
         self.systematic_floor_mm = 3.0
         """Sigma of the errors no model here describes (zone shapes, per-zone biases)."""
+        self.legs_floor_mm = 25.0
+        """... and for a person fitted as two legs (``two_legs``), what the leg model does
+        not describe (the legs' swing within a frame, their shape, the torso above): on
+        the fitted paper rig its positions scatter 35 mm per axis about the truth against
+        a fit's sigma of 24 (within 2 sigma 0.79)."""
         self.estimator = ""
         self.set_estimator(estimator)
 
@@ -257,6 +262,8 @@ class Pipeline:
                                          (*(f for f in raw.flags if f != "no_target"), why,
                                           "no_target"), raw.degraded)
         systematic = self._systematic_cov()
+        if "two_legs" in raw.flags:
+            systematic = systematic + np.eye(2) * self.legs_floor_mm ** 2
         cov = out.state.P[:2, :2] + systematic
         (c00, c01), (_c10, c11) = cov.tolist()
         # Largest eigenvalue of the symmetric 2x2 position covariance (closed form).

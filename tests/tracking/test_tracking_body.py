@@ -23,10 +23,11 @@ from tracking.pipeline import Pipeline
 HZ = 15.0
 
 
-def walk(scenario: str, seconds: float, seed: int = 1, physics: str = "fitted"
-         ) -> tuple[list[float], float, Counter[str]]:
+def walk(scenario: str, seconds: float, seed: int = 1, physics: str = "fitted",
+         sigmas: list[float] | None = None) -> tuple[list[float], float, Counter[str]]:
     """The pipeline over the first ``seconds`` of a scenario (8x8, dark, nominal rig):
-    errors of the valid frames with the person inside, valid share, flags."""
+    errors of the valid frames with the person inside, valid share, flags (and each valid
+    frame's reported sigma into ``sigmas``)."""
     sc = make_scenario(scenario, seed=seed, resolution=64, lighting="dark",
                        physics=physics_preset(physics))
     pipe = Pipeline(sc.nominal_rig())
@@ -44,6 +45,8 @@ def walk(scenario: str, seconds: float, seed: int = 1, physics: str = "fitted"
         flags.update(result.flags)
         if result.valid and result.x_mm is not None and result.y_mm is not None:
             errors.append(math.hypot(result.x_mm - truth[1], result.y_mm - truth[2]))
+            if sigmas is not None:
+                sigmas.append(math.inf if result.sigma_mm is None else result.sigma_mm)
     return errors, len(errors) / max(inside, 1), flags
 
 
@@ -51,8 +54,12 @@ def test_walking_person_on_two_legs_is_tracked_between_the_legs() -> None:
     # One cylinder of the header's radius: 137 mm mean over these 30 s (almost all of it
     # a bias away from the sensors); two legs: 40 mean, 13 median (the first visit, close
     # to a sensor and before the rig learner has settled, is the worst).
-    errors, valid, flags = walk("walk-legs", 30.0)
+    sigmas: list[float] = []
+    errors, valid, flags = walk("walk-legs", 30.0, sigmas=sigmas)
     assert len(errors) > 100
+    # The reported sigma covers what the leg model does not describe (0.91 of these frames
+    # within 2 sigma; 0.87 without the legs' floor).
+    assert np.mean(np.array(errors) <= 2.0 * np.array(sigmas)) >= 0.89
     assert float(np.mean(errors)) < 45.0
     assert float(np.median(errors)) < 35.0
     assert valid > 0.6
