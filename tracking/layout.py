@@ -147,14 +147,3 @@ def advice(layout: ZoneLayout, roll_deg: float, header_roll_deg: float,
         changes.append(f"mirrored = {'true' if mirrored else 'false'}")
     return "set " + " and ".join(changes) if changes else None
 
-
-def _explained(name: str, change: str | None) -> str:
-    what = MEANING[name]
-    return f"{what}: {change}" if what and change else change or "nothing to change"
-
-
-ADVICE = {name: _explained(name, advice(ZoneLayout.named(name), 0.0, 0.0, False))
-          for name in ORIENTATIONS}
-"""What a user changes in the configuration for each orientation, for a sensor configured
-with roll 0 and not mirrored (:func:`advice` says it for any setting): e.g. ``flipped``:
-"its zone rows run the other way: set roll_deg = 180 and mirrored = true"."""

@@ -24,7 +24,7 @@ from drivers.sim.targets import SimTarget
 from tracking.adjustment import RigAdjustment
 from tracking.calibration import choose_orientations
 from tracking.geometry import Rig, SensorPose, local_axial_rays, zone_rays_world
-from tracking.layout import ADVICE, ZoneLayout, advice, header_setting
+from tracking.layout import ZoneLayout, advice, header_setting
 from tracking.pipeline import Pipeline
 
 SPOTS = (("A", (700.0, 400.0)), ("B", (280.0, 450.0)), ("C", (600.0, 800.0)))
@@ -134,7 +134,8 @@ def test_header_setting_round_trips_every_layout(name: str) -> None:
     as_set = dataclasses.replace(pose, roll_deg=roll, mirrored=mirrored)
     np.testing.assert_allclose(zone_rays_world(as_set, RES), rays(pose, layout), atol=1e-12)
     assert advice(layout, 10.0, roll, mirrored) is None
-    assert ADVICE["flipped"].endswith("set roll_deg = 180 and mirrored = true")
+    assert advice(ZoneLayout.named("flipped"), 0.0, 0.0, False) \
+        == "set roll_deg = 180 and mirrored = true"
 
 
 def test_pipeline_starts_a_mirrored_header_with_its_columns_reversed() -> None:
